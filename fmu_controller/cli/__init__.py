@@ -1,0 +1,98 @@
+"""The ``rnnmpc`` command line (SPEC §3.1).
+
+Each sub-command lives in its own module of this package exposing ``HELP`` (one line),
+``add_arguments(parser)`` and ``run(args) -> int``. ``main`` maps the package's typed
+exceptions onto exit codes: 0 success, 1 a check failed, 2 bad input, 3 runtime failure.
+Bad input never prints a traceback: one line naming the file / key and the reason.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+from fmu_controller.errors import CheckFailed, InputError, RuntimeFailure
+from plant_models.errors import PlantInputError, PlantNumericalError
+
+EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_RUNTIME = 0, 1, 2, 3
+
+#: sub-command name -> module under fmu_controller.cli (None: belongs to a later issue)
+COMMANDS: dict[str, str | None] = {
+    "data": "fmu_controller.cli.data_cmd",
+    "identify": None,
+    "design": None,
+    "certify": None,
+    "build": "fmu_controller.cli.build_cmd",
+    "run": None,
+    "roa": None,
+    "bench": None,
+}
+
+_PLANNED_HELP = {
+    "identify": "train the RNN model on data (not available yet)",
+    "design": "LMI design of observer, gain, tubes, terminal set (not available yet)",
+    "certify": "re-verify every certificate of a design (not available yet)",
+    "run": "co-simulate a scenario file (not available yet)",
+    "roa": "region-of-attraction analysis, the paper's Fig. 2 (not available yet)",
+    "bench": "NMPC and design timings (not available yet)",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error message and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        raise SystemExit(EXIT_INPUT)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="rnnmpc", description="Certified RNN tube-NMPC as FMI co-simulation components.")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name, module_name in COMMANDS.items():
+        if module_name is None:
+            p = sub.add_parser(name, help=_PLANNED_HELP[name], description=_PLANNED_HELP[name])
+            p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+            p.set_defaults(_run=_not_available(name))
+            continue
+        module = importlib.import_module(module_name)
+        p = sub.add_parser(name, help=module.HELP, description=module.HELP)
+        module.add_arguments(p)
+        p.set_defaults(_run=module.run)
+    return parser
+
+
+def _not_available(name: str):
+    def run(args: argparse.Namespace) -> int:
+        sys.stderr.write(f"rnnmpc {name}: not available yet in this version\n")
+        return EXIT_INPUT
+    return run
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    prefix = f"rnnmpc {args.command}"
+    try:
+        return int(args._run(args))
+    except (InputError, PlantInputError) as exc:
+        sys.stderr.write(f"{prefix}: error: {exc}\n")
+        return EXIT_INPUT
+    except CheckFailed as exc:
+        sys.stderr.write(f"{prefix}: check failed: {exc}\n")
+        return EXIT_CHECK
+    except (RuntimeFailure, PlantNumericalError) as exc:
+        sys.stderr.write(f"{prefix}: runtime failure: {exc}\n")
+        return EXIT_RUNTIME
+    except KeyboardInterrupt:
+        sys.stderr.write(f"{prefix}: interrupted\n")
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,22 @@
+"""Typed exceptions shared by the whole package; the CLI maps each family to an exit code.
+
+InputError   -> exit 2 (bad file, key, value or option; message names file and key)
+CheckFailed  -> exit 1 (a check or expectation did not hold)
+RuntimeFailure -> exit 3 (solver failure, FMU error, numerical breakdown)
+"""
+
+
+class RnnMpcError(Exception):
+    """Base class of the package's own errors."""
+
+
+class InputError(RnnMpcError, ValueError):
+    """Invalid user input: unreadable or malformed file, unknown key, wrong type or value."""
+
+
+class CheckFailed(RnnMpcError):
+    """A check, certificate or expectation did not hold."""
+
+
+class RuntimeFailure(RnnMpcError, RuntimeError):
+    """A numerical or external failure while doing valid work (solver, FMU, integration)."""

@@ -1,0 +1,41 @@
+"""Seeded, bounded or Gaussian noise sequences (reproducible bit for bit from the seed)."""
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import numpy as np
+
+from plant_models.errors import PlantInputError
+
+NoiseKind = Literal["uniform", "gaussian"]
+
+
+class NoiseSource:
+    """Draws one sample per call: uniform on [-amplitude, amplitude] or N(0, amplitude^2).
+
+    ``amplitude`` is the bound for uniform noise and the standard deviation for Gaussian
+    noise; amplitude 0 gives exact zeros (and still advances nothing, so the sequence of a
+    nonzero amplitude does not depend on how often zero-noise sources were queried).
+    """
+
+    def __init__(self, amplitude: float, seed: int, kind: NoiseKind = "uniform") -> None:
+        if not math.isfinite(amplitude) or amplitude < 0:
+            raise PlantInputError(f"noise amplitude must be finite and >= 0, got {amplitude}")
+        if kind not in ("uniform", "gaussian"):
+            raise PlantInputError(f"noise kind must be 'uniform' or 'gaussian', got {kind!r}")
+        if int(seed) != seed or seed < 0:
+            raise PlantInputError(f"noise seed must be a non-negative integer, got {seed}")
+        self.amplitude = float(amplitude)
+        self.kind = kind
+        self._rng = np.random.default_rng(int(seed))
+
+    def sample(self) -> float:
+        if self.amplitude == 0.0:
+            return 0.0
+        if self.kind == "uniform":
+            return float(self._rng.uniform(-self.amplitude, self.amplitude))
+        return float(self.amplitude * self._rng.standard_normal())
+
+    def samples(self, n: int) -> np.ndarray:
+        return np.array([self.sample() for _ in range(n)])
