@@ -1,0 +1,208 @@
+"""Incremental sector bound of lem:sector_condition and its validity radius v_bar(h).
+
+Paper mapping
+-------------
+- q(v) = v - sigma(v)                              (eq:plant_dynamics_q_open_loop)
+- Delta q_i (Delta v_i - h_i Delta q_i) >= 0       (eq:sector_condition_h)
+  holds for all pairs in [-v_bar_i(h_i), v_bar_i(h_i)]^2, where
+- v_bar(h) = max v  s.t.  q'(v*) <= 1/h for all |v*| <= v   (opt:locality_constraints).
+
+By the mean value theorem (eq:Lagrange_theorem) Delta q = q'(v*) Delta v with v* between the
+two points, so the condition reduces to q'(v*) <= 1/h on the interval. Under
+ass:sigmoid_function q' is strictly decreasing on v < 0 and increasing on v > 0 with q'(0) = 0,
+so opt:locality_constraints is solved by two scalar roots, one per side:
+
+    v_bar(h) = min(v_+, v_-),   q'(v_+) = 1/h (v_+ > 0),   q'(-v_-) = 1/h (v_- > 0).
+
+Closed forms: tanh, q' = tanh^2 -> v_bar = artanh(h^-1/2); algebraic sigmoid v/sqrt(1+v^2),
+q' = 1 - (1+v^2)^-3/2 -> v_bar = sqrt((1 - 1/h)^(-2/3) - 1). ``h = 1`` means global
+(v_bar = +inf), as in the lemma. If q' never reaches 1/h (a sigmoid whose slope does not
+vanish) the radius is +inf as well.
+
+This module is numpy/scipy only (the runtime may import it).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from scipy.optimize import brentq
+
+from fmu_controller.design.exceptions import DesignInputError
+
+#: v_bar is returned as +inf when h is within this distance of 1
+H_GLOBAL_TOL = 1e-12
+#: root bracket expansion stops here: beyond, q' < 1/h is taken as "never reached"
+V_SEARCH_MAX = 1e6
+#: brentq tolerance on v
+ROOT_XTOL = 1e-14
+
+
+class DesignSigmoid:
+    """Scalar sigmoid, element-wise. Duck-type compatible with any object offering
+    ``value(v)`` and ``derivative(v)`` on numpy arrays (an optional ``xp`` argument is
+    accepted so RNN-side classes with ``value(v, xp=np)`` fit as they are)."""
+
+    name = "abstract"
+
+    def value(self, v: Any, xp: Any = np) -> Any:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def derivative(self, v: Any, xp: Any = np) -> Any:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def v_bar_closed_form(self, h: float) -> float | None:
+        """Closed form of opt:locality_constraints if known, else None."""
+        return None
+
+
+class TanhSigmoid(DesignSigmoid):
+    name = "tanh"
+
+    def value(self, v, xp=np):
+        return xp.tanh(v)
+
+    def derivative(self, v, xp=np):
+        t = xp.tanh(v)
+        return 1 - t * t
+
+    def v_bar_closed_form(self, h):
+        return math.atanh(h ** -0.5)
+
+
+class AlgebraicSigmoid(DesignSigmoid):
+    """sigma(v) = v / sqrt(1 + v^2): sigma(0)=0, sigma'(0)=1, sigma' = (1+v^2)^-3/2 in (0,1],
+    bounded in (-1, 1), single inflection at 0 -> meets ass:sigmoid_function unscaled."""
+
+    name = "algebraic"
+
+    def value(self, v, xp=np):
+        return v / xp.sqrt(1 + v * v)
+
+    def derivative(self, v, xp=np):
+        return (1 + v * v) ** -1.5
+
+    def v_bar_closed_form(self, h):
+        return math.sqrt((1.0 - 1.0 / h) ** (-2.0 / 3.0) - 1.0)
+
+
+@dataclass(frozen=True)
+class CallableSigmoid(DesignSigmoid):
+    """A sigmoid given by two numpy callables (for user-supplied activations)."""
+
+    fun: Callable[[np.ndarray], np.ndarray]
+    dfun: Callable[[np.ndarray], np.ndarray]
+    label: str = "custom"
+
+    @property
+    def name(self) -> str:  # type: ignore[override]
+        return self.label
+
+    def value(self, v, xp=np):
+        return self.fun(v)
+
+    def derivative(self, v, xp=np):
+        return self.dfun(v)
+
+
+_REGISTRY: dict[str, DesignSigmoid] = {"tanh": TanhSigmoid(), "algebraic": AlgebraicSigmoid()}
+
+
+def get_sigmoid(name: str) -> DesignSigmoid:
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise DesignInputError(f"unknown sigmoid {name!r}; known: {sorted(_REGISTRY)}") from None
+
+
+def q_of(sigmoid: Any, v: np.ndarray) -> np.ndarray:
+    """q(v) = v - sigma(v) element-wise."""
+    v = np.asarray(v, dtype=float)
+    return v - np.asarray(sigmoid.value(v), dtype=float)
+
+
+def dq_of(sigmoid: Any, v: np.ndarray) -> np.ndarray:
+    v = np.asarray(v, dtype=float)
+    return 1.0 - np.asarray(sigmoid.derivative(v), dtype=float)
+
+
+def check_sigmoid_assumption(sigmoid: Any, v_max: float = 20.0, samples: int = 4001,
+                             tol: float = 1e-9) -> None:
+    """Numerical check of ass:sigmoid_function on a grid; raises DesignInputError naming the
+    violated property."""
+    v = np.linspace(-v_max, v_max, samples)
+    s = np.asarray(sigmoid.value(v), dtype=float)
+    ds = np.asarray(sigmoid.derivative(v), dtype=float)
+    s0 = float(np.asarray(sigmoid.value(np.array([0.0])))[0])
+    ds0 = float(np.asarray(sigmoid.derivative(np.array([0.0])))[0])
+    if abs(s0) > tol:
+        raise DesignInputError(f"sigmoid {sigmoid.name}: sigma(0) = {s0} != 0")
+    if abs(ds0 - 1.0) > 1e-7:
+        raise DesignInputError(f"sigmoid {sigmoid.name}: sigma'(0) = {ds0} != 1")
+    if np.any(ds <= 0):
+        raise DesignInputError(f"sigmoid {sigmoid.name}: sigma' not positive")
+    if np.any(ds > 1 + tol):
+        raise DesignInputError(f"sigmoid {sigmoid.name}: Lipschitz constant > 1")
+    if np.any(np.abs(s) > 1 + tol):
+        raise DesignInputError(f"sigmoid {sigmoid.name}: values outside [-1, 1]")
+    pos, neg = v > 0, v < 0
+    if np.any(np.diff(ds[pos]) > tol) or np.any(np.diff(ds[neg]) < -tol):
+        raise DesignInputError(f"sigmoid {sigmoid.name}: more than one inflection point")
+
+
+def _side_root(sigmoid: Any, h: float, sign: float) -> float:
+    target = 1.0 / h
+
+    def g(t: float) -> float:
+        return float(dq_of(sigmoid, np.array([sign * t]))[0]) - target
+
+    lo, hi = 0.0, 1.0
+    while g(hi) < 0.0:
+        lo, hi = hi, 2.0 * hi
+        if hi > V_SEARCH_MAX:
+            return math.inf
+    return brentq(g, lo, hi, xtol=ROOT_XTOL, rtol=4 * np.finfo(float).eps, maxiter=500)
+
+
+def v_bar_numeric(h: float, sigmoid: Any) -> float:
+    """Solve opt:locality_constraints by bracketing + Brent on each side of 0."""
+    h = _check_h(h)
+    if h - 1.0 <= H_GLOBAL_TOL:
+        return math.inf
+    return min(_side_root(sigmoid, h, 1.0), _side_root(sigmoid, h, -1.0))
+
+
+def v_bar(h: float, sigmoid: Any | None = None, *, numeric: bool = False) -> float:
+    """Validity radius v_bar(h) of eq:sector_condition_h (closed form when the sigmoid has
+    one, else numeric). ``h = 1`` gives +inf (global sector)."""
+    sigmoid = TanhSigmoid() if sigmoid is None else sigmoid
+    h = _check_h(h)
+    if h - 1.0 <= H_GLOBAL_TOL:
+        return math.inf
+    closed = None if numeric else getattr(sigmoid, "v_bar_closed_form", lambda _h: None)(h)
+    return float(closed) if closed is not None else v_bar_numeric(h, sigmoid)
+
+
+def v_bar_vector(h: Sequence[float], sigmoid: Any | None = None) -> np.ndarray:
+    return np.array([v_bar(float(hi), sigmoid) for hi in np.asarray(h, dtype=float).ravel()])
+
+
+def h_for_radius(radius: float, sigmoid: Any | None = None) -> float:
+    """Inverse of v_bar: the largest h whose validity radius still covers ``radius``,
+    h = 1 / max_{|v|<=radius} q'(v) (q' is monotone on each side, so the max is at +-radius)."""
+    sigmoid = TanhSigmoid() if sigmoid is None else sigmoid
+    if not radius > 0:
+        raise DesignInputError(f"radius must be > 0, got {radius}")
+    if not math.isfinite(radius):
+        return 1.0
+    qmax = float(np.max(dq_of(sigmoid, np.array([radius, -radius]))))
+    return math.inf if qmax <= 0 else max(1.0, 1.0 / qmax)
+
+
+def _check_h(h: float) -> float:
+    h = float(h)
+    if not math.isfinite(h) or h < 1.0:
+        raise DesignInputError(f"sector parameter h must be a finite number >= 1, got {h}")
+    return h
