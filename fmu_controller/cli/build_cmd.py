@@ -1,0 +1,40 @@
+"""``rnnmpc build``: build and validate every FMU into ``--out`` (default build/fmus).
+
+The FMUs are listed in fmu_controller.fmu_catalog; each is built by fmu_controller.fmu_build
+(pythonfmu, modelDescription post-processing, fmpy validation). One line per FMU with its path
+goes to stdout. Exit 2 for a missing or unreadable --design or an unusable --out, 3 if a build
+or the validation fails.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+from fmu_controller.errors import InputError
+from fmu_controller.fmu_catalog import build_all
+
+HELP = "build and validate the FMUs (PhPlant.fmu now; TubeNmpc.fmu and RnnPlant.fmu later)"
+DEFAULT_OUT = Path("build") / "fmus"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--design", default=None, metavar="design.json",
+                   help="design artefact for the controller FMU (accepted; no controller FMU yet)")
+    p.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
+                   help=f"output folder, created if needed (default {DEFAULT_OUT})")
+
+
+def run(args: argparse.Namespace) -> int:
+    design = None
+    if args.design is not None:
+        design = Path(args.design)
+        if not design.exists():
+            raise InputError(f"{design}: --design file does not exist")
+        if not design.is_file():
+            raise InputError(f"{design}: --design is not a file")
+        if not os.access(design, os.R_OK):
+            raise InputError(f"{design}: --design file is not readable")
+    for path in build_all(args.out, design=design):
+        print(path)
+    return 0

@@ -1,0 +1,321 @@
+"""Generic FMU build pipeline: pythonfmu build, modelDescription.xml post-processing, validation.
+
+``build_fmu(spec, out_dir)`` builds one FMI 2.0 co-simulation FMU described by a frozen
+``FmuSpec`` (entry script, project folders to bundle, per-variable metadata) and returns the
+path of ``<out_dir>/<model_identifier>.fmu``. The list of FMUs the project ships is in
+``fmu_controller.fmu_catalog``.
+
+Steps:
+
+1. Stage the project folders into a temporary folder (without ``__pycache__``, ``*.pyc`` and
+   hidden files) and run ``pythonfmu.builder.FmuBuilder.build_FMU`` there
+   (``needsExecutionTool=false`` by default, so PyFMI-style importers accept the FMU).
+2. Instantiate the slave class in this process from the built FMU's ``resources/`` (as
+   pythonfmu's builder does, ``instance_name="dummyInstance"``) and read its getters: these are
+   the exact start values.
+3. Post-process ``modelDescription.xml``, because pythonfmu 0.7.0 cannot write any of this
+   (notes/fmi.md §1.6) and ``fmpy validate`` rejects what it writes:
+
+   * ``<UnitDefinitions>`` with ``BaseUnit`` exponents and factors for every unit used
+     (ml/s = 1e-6 m3/s, cm = 0.01 m, mol/l = 1000 mol/m3, s, and the dimensionless "pH");
+   * ``unit``, ``min``, ``max``, ``nominal`` on the type elements, from ``FmuSpec.variables``;
+   * Real start values rewritten with ``repr`` (shortest round-trip form; pythonfmu writes
+     ``%.16g``, which loses the last bit of about a quarter of all doubles);
+   * ``variability="discrete"`` for Integer/Boolean/String variables left ``continuous``
+     (illegal in FMI 2.0);
+   * ``<DefaultExperiment>`` from the spec;
+   * ``<ModelStructure>``: Outputs with ``dependencies=""`` when the FMU has no direct
+     feedthrough (outputs depend on the state only), and ``<InitialUnknowns>`` listing the
+     outputs with initial approx/calculated and the calculatedParameters, which FMI 2.0 and
+     fmpy's validator require.
+
+   Elements are kept in the order of the FMI 2.0 XSD: CoSimulation, UnitDefinitions,
+   TypeDefinitions, LogCategories, DefaultExperiment, VendorAnnotations, ModelVariables,
+   ModelStructure. Every variable must have a description.
+4. Rewrite the archive into a temporary file next to the target, run
+   ``fmpy.validation.validate_fmu`` on it, and only if it reports nothing rename it into place
+   (atomic: a failed build never replaces a good FMU). Problems raise ``RuntimeFailure``.
+"""
+from __future__ import annotations
+
+import importlib.util
+import logging
+import math
+import os
+import shutil
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Mapping
+
+from fmu_controller.errors import InputError, RuntimeFailure
+
+log = logging.getLogger(__name__)
+
+#: folder that holds the project's packages (``plant_models``, ``fmu_controller``)
+SOURCE_ROOT = Path(__file__).resolve().parents[1]
+
+#: unit name -> BaseUnit attributes (SI exponents and factor); "pH" is dimensionless
+UNITS: Mapping[str, Mapping[str, object]] = MappingProxyType({
+    "ml/s": {"m": 3, "s": -1, "factor": 1e-6},
+    "cm": {"m": 1, "factor": 0.01},
+    "mol/l": {"mol": 1, "m": -3, "factor": 1000.0},
+    "s": {"s": 1},
+    "pH": {},
+    "1": {},
+})
+
+_STAGE_IGNORE = shutil.ignore_patterns("__pycache__", "*.pyc", ".*")
+_XSD_ORDER = ("ModelExchange", "CoSimulation", "UnitDefinitions", "TypeDefinitions", "LogCategories",
+              "DefaultExperiment", "VendorAnnotations", "ModelVariables", "ModelStructure")
+_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+
+
+@dataclass(frozen=True)
+class VarMeta:
+    """Metadata pythonfmu cannot declare; written onto the variable's type element."""
+
+    unit: str | None = None
+    min: float | None = None
+    max: float | None = None
+    nominal: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.unit is not None and self.unit not in UNITS:
+            raise ValueError(f"unit {self.unit!r} is not in fmu_build.UNITS")
+        for name in ("min", "max", "nominal"):
+            v = getattr(self, name)
+            if v is not None and not math.isfinite(v):
+                raise ValueError(f"{name} must be finite, got {v!r}")
+        if self.min is not None and self.max is not None and self.min > self.max:
+            raise ValueError(f"min {self.min!r} > max {self.max!r}")
+
+
+@dataclass(frozen=True)
+class FmuSpec:
+    """One FMU: ``model_identifier`` is the slave class name and the .fmu file stem.
+
+    ``script`` and ``project_folders`` are relative to the source root; a project folder
+    lands in ``resources/<folder name>/``. ``extra_files`` (any paths) land in ``resources/``.
+    """
+
+    model_identifier: str
+    script: str
+    project_folders: tuple[str, ...] = ()
+    variables: Mapping[str, VarMeta] = field(default_factory=dict)
+    stop_time: float = 1.0
+    step_size: float = 1.0
+    start_time: float = 0.0
+    direct_feedthrough: bool = False
+    extra_files: tuple[str, ...] = ()
+    options: Mapping[str, str] = field(default_factory=lambda: {"needsExecutionTool": "false"})
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "variables", MappingProxyType(dict(self.variables)))
+        object.__setattr__(self, "options", MappingProxyType(dict(self.options)))
+        if not self.model_identifier.isidentifier():
+            raise ValueError(f"model_identifier {self.model_identifier!r} is not an identifier")
+        if not (self.start_time < self.stop_time and self.step_size > 0):
+            raise ValueError("default experiment needs start_time < stop_time and step_size > 0")
+
+
+def build_fmu(spec: FmuSpec, out_dir: str | os.PathLike, source_root: str | os.PathLike = SOURCE_ROOT) -> Path:
+    """Build, post-process and validate ``spec``; return ``out_dir/<model_identifier>.fmu``."""
+    out_dir = prepare_out_dir(out_dir)
+    root = Path(source_root)
+    target = out_dir / f"{spec.model_identifier}.fmu"
+    with tempfile.TemporaryDirectory(prefix=f"fmubuild_{spec.model_identifier}_") as tmp_name:
+        tmp = Path(tmp_name)
+        built, starts = _pythonfmu_build(spec, root, tmp)
+        with zipfile.ZipFile(built) as zf:
+            xml = postprocess_model_description(zf.read("modelDescription.xml"), spec, starts)
+        fd, part_name = tempfile.mkstemp(prefix=f".{spec.model_identifier}.", suffix=".fmu", dir=out_dir)
+        part = Path(part_name)
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                _rewrite_zip(built, fh, xml)
+                fh.flush()
+                os.fsync(fh.fileno())
+            validate(part, spec.model_identifier)
+            os.chmod(part, 0o644)  # mkstemp creates 0600; an FMU is meant to be shared
+            os.replace(part, target)
+        except BaseException:
+            part.unlink(missing_ok=True)
+            raise
+    log.info("built and validated %s", target)
+    return target
+
+
+def prepare_out_dir(out_dir: str | os.PathLike) -> Path:
+    """Create the output folder if needed; InputError if that is impossible."""
+    p = Path(out_dir)
+    if p.exists() and not p.is_dir():
+        raise InputError(f"{p}: --out must be a folder, this is a file")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"{p}: cannot create the output folder ({exc.strerror})") from None
+    if not os.access(p, os.W_OK):
+        raise InputError(f"{p}: output folder is not writable")
+    return p
+
+
+def validate(fmu: Path, name: str) -> None:
+    """Run fmpy's validator; RuntimeFailure listing every problem unless there is none."""
+    from fmpy.validation import validate_fmu
+
+    problems = validate_fmu(str(fmu))
+    if problems:
+        raise RuntimeFailure(f"{name}.fmu fails fmpy validation: " + "; ".join(problems))
+
+
+def _pythonfmu_build(spec: FmuSpec, root: Path, tmp: Path) -> tuple[Path, dict[str, float]]:
+    """pythonfmu build in ``tmp``; returns the .fmu and the exact Real start values."""
+    from pythonfmu.builder import FmuBuilder
+
+    stage = tmp / "stage"
+    stage.mkdir()
+    for folder in spec.project_folders:
+        src = root / folder
+        if not src.is_dir():
+            raise RuntimeFailure(f"{spec.model_identifier}: project folder {src} does not exist")
+        shutil.copytree(src, stage / folder, ignore=_STAGE_IGNORE)
+    script = stage / spec.script
+    if not script.is_file():
+        if not (root / spec.script).is_file():
+            raise RuntimeFailure(f"{spec.model_identifier}: entry script {root / spec.script} does not exist")
+        script.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(root / spec.script, script)
+    project_files = [stage / f for f in spec.project_folders] + [Path(f) for f in spec.extra_files]
+    saved_path, saved_modules = list(sys.path), set(sys.modules)
+    try:
+        built = FmuBuilder.build_FMU(script, dest=tmp / "build", project_files=project_files, **spec.options)
+        resources = tmp / "resources"
+        with zipfile.ZipFile(built) as zf:
+            for name in zf.namelist():
+                if name.startswith("resources/"):
+                    zf.extract(name, tmp)
+        starts = _exact_real_starts(resources / script.name, spec.model_identifier, resources)
+    finally:
+        # pythonfmu leaves the script folder on sys.path and the modules it imported from the
+        # temporary folders in sys.modules; a later FMU load in this process must not see them
+        sys.path[:] = saved_path
+        tmp_root = tmp.resolve()
+        for name in set(sys.modules) - saved_modules:
+            file = getattr(sys.modules[name], "__file__", None)
+            if file and Path(file).resolve().is_relative_to(tmp_root):
+                del sys.modules[name]
+    return Path(built), starts
+
+
+def _exact_real_starts(script: Path, class_name: str, resources: Path) -> dict[str, float]:
+    """Real start values as Python floats, read from a build-time instance of the slave."""
+    module_spec = importlib.util.spec_from_file_location(f"_fmubuild_{script.stem}", script)
+    module = importlib.util.module_from_spec(module_spec)
+    sys.path.insert(0, str(resources))
+    module_spec.loader.exec_module(module)
+    instance = getattr(module, class_name)(instance_name="dummyInstance", resources=str(resources))
+    starts = {}
+    for vr, var in instance.vars.items():
+        if type(var).__name__ == "Real":
+            starts[var.name] = instance.get_real([vr])[0]
+    return starts
+
+
+def _num(value: float, integer: bool) -> str:
+    return str(int(value)) if integer else repr(float(value))
+
+
+def postprocess_model_description(xml: bytes, spec: FmuSpec, starts: Mapping[str, float]) -> bytes:
+    """Return the completed modelDescription.xml (see the module docstring)."""
+    root = ET.fromstring(xml)
+    svs = root.findall("ModelVariables/ScalarVariable")
+    by_name = {sv.get("name"): sv for sv in svs}
+    unknown = sorted(set(spec.variables) - set(by_name))
+    if unknown:
+        raise RuntimeFailure(f"{spec.model_identifier}: metadata for unknown variable(s) {', '.join(unknown)}")
+    used_units = set()
+    for sv in svs:
+        name = sv.get("name")
+        if not sv.get("description"):
+            raise RuntimeFailure(f"{spec.model_identifier}: variable {name} has no description")
+        typ = next(child for child in sv if child.tag in _TYPES)
+        if typ.tag != "Real" and sv.get("variability", "continuous") == "continuous":
+            sv.set("variability", "discrete")
+        if typ.tag == "Real" and "start" in typ.attrib:
+            if name not in starts:
+                raise RuntimeFailure(f"{spec.model_identifier}: no start value read for {name}")
+            typ.set("start", repr(float(starts[name])))
+        meta = spec.variables.get(name)
+        if meta is None:
+            continue
+        if meta.unit is not None:
+            if typ.tag != "Real":
+                raise RuntimeFailure(f"{spec.model_identifier}: {name} is {typ.tag}; only Real has a unit")
+            typ.set("unit", meta.unit)
+            used_units.add(meta.unit)
+        for attr in ("min", "max", "nominal"):
+            value = getattr(meta, attr)
+            if value is not None:
+                if typ.tag not in ("Real", "Integer") or (attr == "nominal" and typ.tag != "Real"):
+                    raise RuntimeFailure(f"{spec.model_identifier}: {name} ({typ.tag}) cannot have {attr}")
+                typ.set(attr, _num(value, typ.tag == "Integer"))
+
+    for tag in ("UnitDefinitions", "DefaultExperiment", "ModelStructure"):
+        for old in root.findall(tag):
+            root.remove(old)
+    if used_units:
+        units = ET.Element("UnitDefinitions")
+        for unit in sorted(used_units):
+            base = ET.SubElement(ET.SubElement(units, "Unit", name=unit), "BaseUnit")
+            for key, value in UNITS[unit].items():
+                base.set(key, repr(float(value)) if key == "factor" else str(value))
+        _insert_ordered(root, units)
+    _insert_ordered(root, ET.Element("DefaultExperiment", startTime=repr(float(spec.start_time)),
+                                     stopTime=repr(float(spec.stop_time)), stepSize=repr(float(spec.step_size))))
+    _insert_ordered(root, _model_structure(svs, spec.direct_feedthrough))
+    ET.indent(root)
+    return ET.tostring(root, encoding="UTF-8", xml_declaration=True)
+
+
+def _model_structure(svs: list[ET.Element], direct_feedthrough: bool) -> ET.Element:
+    structure = ET.Element("ModelStructure")
+    outputs = [i for i, sv in enumerate(svs, 1) if sv.get("causality") == "output"]
+    initial_unknowns = [i for i, sv in enumerate(svs, 1)
+                        if (sv.get("causality") == "output" and sv.get("initial", "calculated") in ("approx", "calculated"))
+                        or sv.get("causality") == "calculatedParameter"]
+    for tag, indices, no_deps in (("Outputs", outputs, not direct_feedthrough), ("InitialUnknowns", initial_unknowns, False)):
+        if indices:
+            node = ET.SubElement(structure, tag)
+            for i in indices:
+                unknown = ET.SubElement(node, "Unknown", index=str(i))
+                if no_deps:
+                    unknown.set("dependencies", "")
+    return structure
+
+
+def _insert_ordered(root: ET.Element, element: ET.Element) -> None:
+    """Insert ``element`` where the FMI 2.0 XSD sequence puts it."""
+    rank = _XSD_ORDER.index(element.tag)
+    position = len(root)
+    for i, child in enumerate(root):
+        if child.tag in _XSD_ORDER and _XSD_ORDER.index(child.tag) > rank:
+            position = i
+            break
+    root.insert(position, element)
+
+
+def _rewrite_zip(src: Path, fh, model_description: bytes) -> None:
+    """Copy every entry of ``src`` except modelDescription.xml (written first), deflated."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED) as zout:
+        zout.writestr("modelDescription.xml", model_description)
+        for info in zin.infolist():
+            if info.filename == "modelDescription.xml":
+                continue
+            entry = zipfile.ZipInfo(info.filename, date_time=info.date_time)
+            entry.external_attr, entry.compress_type = info.external_attr, zipfile.ZIP_DEFLATED
+            zout.writestr(entry, zin.read(info))

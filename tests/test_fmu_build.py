@@ -1,0 +1,189 @@
+"""The generic FMU build pipeline (fmu_controller.fmu_build), the FMU catalog, ``rnnmpc build``
+(fmu_controller.cli.build_cmd) and build_fmu.py, on PhPlant.fmu."""
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import pytest
+from fmpy import read_model_description
+from fmpy.validation import validate_fmu
+
+import plant_models  # noqa: F401  (imported before any FMU load)
+from fmu_controller import fmu_build
+from fmu_controller.cli import build_cmd
+from fmu_controller.errors import InputError, RuntimeFailure
+from fmu_controller.fmu_build import FmuSpec, VarMeta, build_fmu, postprocess_model_description
+from fmu_controller.fmu_catalog import FMUS, PH_PLANT
+from plant_models.phplant_fmu import PhPlant as PhPlantSlave
+
+pytestmark = pytest.mark.fmu
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def session_fmu(tmp_path_factory) -> str:
+    out = tmp_path_factory.getbasetemp() / "fmus"
+    target = out / "PhPlant.fmu"
+    if not target.exists():
+        build_fmu(PH_PLANT, out)
+    return str(target)
+
+
+@pytest.fixture(scope="module")
+def fmu(tmp_path_factory):
+    return session_fmu(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def md(fmu):
+    return read_model_description(fmu)
+
+
+def run_fmpy_cli(*args):
+    code = "import sys; from fmpy.cli import main; sys.argv = ['fmpy', *sys.argv[1:]]; main()"
+    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120)
+
+
+# (2) validation and metadata ------------------------------------------------------------------
+
+def test_fmpy_validation_is_clean(fmu):
+    assert validate_fmu(fmu) == []
+    cli = run_fmpy_cli("validate", fmu)
+    assert cli.returncode == 0 and "No problems found" in cli.stdout, cli.stdout + cli.stderr
+
+
+def test_units_bounds_and_default_experiment(md):
+    units = {u.name: u for u in md.unitDefinitions}
+    assert {"ml/s", "cm", "mol/l", "pH"} <= set(units)
+    assert (units["ml/s"].baseUnit.m, units["ml/s"].baseUnit.s, units["ml/s"].baseUnit.factor) == (3, -1, 1e-6)
+    assert (units["cm"].baseUnit.m, units["cm"].baseUnit.factor) == (1, 0.01)
+    assert (units["mol/l"].baseUnit.mol, units["mol/l"].baseUnit.m, units["mol/l"].baseUnit.factor) == (1, -3, 1000.0)
+    v = {x.name: x for x in md.modelVariables}
+    expected_units = {"u": "ml/s", "q1": "ml/s", "q2": "ml/s", "u_applied": "ml/s", "u0": "ml/s", "y": "pH",
+                      "pH": "pH", "h": "cm", "Wa4": "mol/l", "Wb4": "mol/l", "max_substep_s": "s"}
+    assert {n: v[n].unit for n in expected_units} == expected_units
+    for name in ("u", "q1", "q2"):
+        assert v[name].causality == "input" and float(v[name].min) == 0.0 and float(v[name].max) > 17.2
+    for name in ("y", "pH"):
+        assert (float(v[name].min), float(v[name].max)) == (0.0, 14.0)
+    de = md.defaultExperiment
+    assert float(de.stepSize) == 15.0 and float(de.startTime) == 0.0 and float(de.stopTime) > 0
+    assert all(x.description for x in md.modelVariables)
+    assert {c.name for c in md.logCategories} >= {"logStatusError", "logStatusWarning", "logEvents"}
+
+
+def test_model_structure_and_capabilities(md, fmu):
+    outputs = [x for x in md.modelVariables if x.causality == "output"]
+    assert [o.variable for o in md.outputs] == outputs
+    assert all(o.dependencies == [] for o in md.outputs)  # no direct feedthrough
+    assert [u.variable for u in md.initialUnknowns] == outputs
+    cs = md.coSimulation
+    assert cs.modelIdentifier == "PhPlant" and not cs.needsExecutionTool
+    assert cs.canHandleVariableCommunicationStepSize and not cs.canSerializeFMUstate
+    assert all(x.variability != "continuous" for x in md.modelVariables if x.type != "Real")
+    with zipfile.ZipFile(fmu) as zf:
+        names = zf.namelist()
+        assert zf.read("resources/slavemodule.txt").decode() == "phplant_fmu"
+    assert {"binaries/linux64/PhPlant.so", "resources/phplant_fmu.py", "resources/plant_models/ph_plant.py",
+            "resources/plant_models/noise.py"} <= set(names)
+    assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
+    assert "resources/plant_models/phplant_fmu.py" not in names
+
+
+def test_start_values_round_trip_exactly(md):
+    slave = PhPlantSlave(instance_name="test")
+    python = {var.name: slave.get_real([vr])[0] for vr, var in slave.vars.items() if type(var).__name__ == "Real"}
+    with_start = [x for x in md.modelVariables if x.type == "Real" and x.start is not None]
+    assert {x.name for x in with_start} == {"u", "q1", "q2", "u0", "noise_amplitude", "u_min", "u_max", "max_substep_s"}
+    for x in with_start:
+        assert float(x.start) == python[x.name], x.name
+
+
+def test_start_value_needing_17_digits_survives_postprocessing(fmu):
+    tricky = 0.1 + 0.2  # '%.16g' gives 0.3, which is another double
+    assert float(f"{tricky:.16g}") != tricky
+    with zipfile.ZipFile(fmu) as zf:
+        xml = zf.read("modelDescription.xml")
+    slave = PhPlantSlave(instance_name="test")
+    starts = {var.name: slave.get_real([vr])[0] for vr, var in slave.vars.items() if type(var).__name__ == "Real"}
+    out = postprocess_model_description(xml, PH_PLANT, {**starts, "u0": tricky})
+    sv = next(s for s in ET.fromstring(out).iter("ScalarVariable") if s.get("name") == "u0")
+    assert float(sv.find("Real").get("start")) == tricky
+
+
+# spec checks -----------------------------------------------------------------------------------
+
+def test_spec_and_metadata_errors(fmu):
+    with pytest.raises(ValueError, match="unit"):
+        VarMeta(unit="furlong")
+    with pytest.raises(ValueError, match="min"):
+        VarMeta(min=2.0, max=1.0)
+    with pytest.raises(ValueError, match="identifier"):
+        FmuSpec(model_identifier="Ph-Plant", script="x.py")
+    with zipfile.ZipFile(fmu) as zf:
+        xml = zf.read("modelDescription.xml")
+    spec = FmuSpec(model_identifier="PhPlant", script="x.py", variables={"nope": VarMeta(unit="s")})
+    with pytest.raises(RuntimeFailure, match="nope"):
+        postprocess_model_description(xml, spec, {})
+    assert [s.model_identifier for s in FMUS] == ["PhPlant"]
+
+
+def test_build_leaves_interpreter_clean_and_is_atomic(tmp_path, monkeypatch):
+    path_before, had_module = list(sys.path), "phplant_fmu" in sys.modules
+    good = build_fmu(PH_PLANT, tmp_path)
+    assert sys.path == path_before and ("phplant_fmu" in sys.modules) == had_module
+    assert good == tmp_path / "PhPlant.fmu" and validate_fmu(str(good)) == []
+    content = good.read_bytes()
+    monkeypatch.setattr("fmpy.validation.validate_fmu", lambda filename: ["problem one", "problem two"])
+    with pytest.raises(RuntimeFailure, match="problem one; problem two"):
+        build_fmu(PH_PLANT, tmp_path)
+    assert good.read_bytes() == content  # the failed build did not replace the good FMU
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["PhPlant.fmu"]  # no temporary left behind
+
+
+def test_out_dir_that_is_a_file_is_bad_input(tmp_path):
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(InputError, match="folder"):
+        fmu_build.prepare_out_dir(tmp_path / "f")
+
+
+# CLI and build_fmu.py -----------------------------------------------------------------------------
+
+def parse(argv):
+    p = argparse.ArgumentParser()
+    build_cmd.add_arguments(p)
+    return p.parse_args(argv)
+
+
+def test_build_command_missing_design_is_input_error(tmp_path):
+    assert parse([]).out == str(Path("build") / "fmus") and parse([]).design is None
+    with pytest.raises(InputError, match="missing.json"):
+        build_cmd.run(parse(["--design", str(tmp_path / "missing.json"), "--out", str(tmp_path / "o")]))
+    assert not (tmp_path / "o").exists()
+
+
+def test_build_command_builds_with_design_accepted(tmp_path, capsys):
+    design = tmp_path / "design.json"
+    design.write_text("{}")
+    assert build_cmd.run(parse(["--design", str(design), "--out", str(tmp_path / "a" / "b")])) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines == [str(tmp_path / "a" / "b" / "PhPlant.fmu")]
+    assert validate_fmu(lines[0]) == []
+
+
+def test_build_fmu_script_exit_codes(tmp_path):
+    script = str(ROOT / "build_fmu.py")
+    ok = subprocess.run([sys.executable, script, "--out", str(tmp_path / "fmus")], cwd=ROOT,
+                        capture_output=True, text=True, timeout=300)
+    assert ok.returncode == 0, ok.stderr
+    assert ok.stdout.splitlines() == [str(tmp_path / "fmus" / "PhPlant.fmu")]
+    assert os.stat(tmp_path / "fmus" / "PhPlant.fmu").st_mode & 0o044  # readable by others
+    bad = subprocess.run([sys.executable, script, "--design", str(tmp_path / "nope.json"), "--out", str(tmp_path)],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert bad.returncode == 2 and "nope.json" in bad.stderr and "Traceback" not in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1
