@@ -20,10 +20,10 @@ EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_RUNTIME = 0, 1, 2, 3
 #: sub-command name -> module under fmu_controller.cli (None: belongs to a later issue)
 COMMANDS: dict[str, str | None] = {
     "data": "fmu_controller.cli.data_cmd",
-    "identify": None,
+    "identify": "fmu_controller.cli.identify_cmd",
     "design": None,
     "certify": None,
-    "build": None,
+    "build": "fmu_controller.cli.build_cmd",
     "run": None,
     "roa": None,
     "bench": None,
@@ -33,7 +33,6 @@ _PLANNED_HELP = {
     "identify": "train the RNN model on data (not available yet)",
     "design": "LMI design of observer, gain, tubes, terminal set (not available yet)",
     "certify": "re-verify every certificate of a design (not available yet)",
-    "build": "build and validate the FMUs (not available yet)",
     "run": "co-simulate a scenario file (not available yet)",
     "roa": "region-of-attraction analysis, the paper's Fig. 2 (not available yet)",
     "bench": "NMPC and design timings (not available yet)",
