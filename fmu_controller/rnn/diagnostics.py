@@ -1,0 +1,155 @@
+"""Control-oriented diagnostics of an identified model (feasibility.md, "What follows").
+
+- ``activation``: pre-activation v_i = At_i x_bar + Bt_i u_bar of each neuron at the
+  equilibria over the input box (min, max, max |v|); the regional sector condition
+  (lem:sector_condition) needs |v_i| <= v_bar_i(h_i), and for tanh q' = tanh(v)^2.
+- ``static_map``: the equilibrium map swept up and down over the box: single-valued?
+  strictly monotone? largest local spectral radius of df/dx on the branch.
+- ``spectral``: rho(A_x) and rho(A) with A = A_x + B_s At (eq:plant_dynamics_q_open_loop;
+  the Jacobian at v = 0).
+- ``pbh``: PBH tests on the reformulated (A, B) (stabilisable, lem:NScond) and (A, C)
+  (detectable, lem:NScond_obs): min over eigenvalues |lambda| >= 1 of the smallest singular
+  value of [A - lambda I, B] resp. [A' - lambda I, C'] (relative to the matrix norm);
+  also over all eigenvalues (controllability / observability margins).
+- ``residuals``: residual bounds on the validation split (see :func:`residual_bounds`).
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from fmu_controller.rnn.equilibrium import sweep_static_map
+from fmu_controller.rnn.metrics import free_run
+from fmu_controller.rnn.model import RnnModel
+from fmu_controller.rnn.reformulation import reformulate
+
+PBH_TOL = 1e-8
+
+
+def spectral_radius(M: np.ndarray) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
+
+
+def _pbh(A: np.ndarray, B: np.ndarray, only_unstable: bool) -> tuple[bool, float | None]:
+    n = A.shape[0]
+    scale = max(np.linalg.norm(np.hstack([A, B]), 2), 1.0)
+    margins = []
+    for lam in np.linalg.eigvals(A):
+        if only_unstable and abs(lam) < 1.0:
+            continue
+        M = np.hstack([A - lam * np.eye(n), B.astype(complex)])
+        margins.append(np.linalg.svd(M, compute_uv=False)[-1] / scale)
+    if not margins:
+        return True, None
+    m = float(min(margins))
+    return m > PBH_TOL, m
+
+
+def pbh(model: RnnModel) -> dict:
+    r = reformulate(model)
+    stab, stab_m = _pbh(r.A, r.B, True)
+    det, det_m = _pbh(r.A.T, r.C.T, True)
+    ctrb, ctrb_m = _pbh(r.A, r.B, False)
+    obsv, obsv_m = _pbh(r.A.T, r.C.T, False)
+    return {"stabilisable": stab, "stabilisable_margin": stab_m, "detectable": det, "detectable_margin": det_m,
+            "controllable": ctrb, "controllable_margin": ctrb_m, "observable": obsv, "observable_margin": obsv_m,
+            "tolerance": PBH_TOL}
+
+
+def static_map_report(model: RnnModel, u_box_phys: tuple[float, float], points: int = 91) -> dict:
+    nm = model.normalisation
+    lo, hi = (float(nm.u_to_model(u)) for u in u_box_phys)
+    sm = sweep_static_map(model, lo, hi, points)
+    V = np.vstack([sm.v_up, sm.v_down])
+    finite = np.all(np.isfinite(V), axis=1)
+    V = V[finite] if finite.any() else np.full((1, model.nv), np.nan)
+    y_up = nm.y_to_physical(sm.y_up[:, 0])
+    y_dn = nm.y_to_physical(sm.y_down[:, 0])
+    gap = np.nanmax(np.abs(y_up - y_dn)) if np.any(np.isfinite(y_up - y_dn)) else float("nan")
+    return {
+        "u_box": list(u_box_phys),
+        "points": points,
+        "single_valued": sm.single_valued,
+        "sweeps_agree": sm.sweeps_agree,
+        "max_equilibria_found": int(sm.n_equilibria.max()),
+        "monotone": sm.monotone,
+        "single_monotone_branch": bool(sm.single_valued and sm.monotone is not None),
+        "max_up_down_gap_y": float(gap),
+        "y_range": [float(np.nanmin(y_up)), float(np.nanmax(y_up))],
+        "max_local_rho": float(np.nanmax(sm.rho_up)) if np.any(np.isfinite(sm.rho_up)) else float("nan"),
+        "activation": {"v_min": V.min(axis=0).tolist(), "v_max": V.max(axis=0).tolist(),
+                       "v_abs_max": np.abs(V).max(axis=0).tolist()},
+        "sweep": {"u": nm.u_to_physical(sm.u[:, 0]).tolist(), "y_up": y_up.tolist(), "y_down": y_dn.tolist()},
+    }
+
+
+def residual_bounds(model: RnnModel, u_phys: np.ndarray, y_phys: np.ndarray, washout: int,
+                    window: int = 50, every: int = 15) -> dict:
+    """Residual bounds on one data split (validation), normalised and physical units.
+
+    free_run: e(k) = y(k) - y_hat(k) of the free run of :mod:`.metrics` (k >= washout).
+    one_step: at every ``every``-th sample k, x_hat(k|k) is the least-squares state
+    estimate from the ``window`` samples ending at k (as in :mod:`.metrics`); then
+      e1(k) = y(k+1) - C f(x_hat(k|k), u(k))               (one-step output residual)
+      r(k)  = x_hat(k+1|k+1) - f(x_hat(k|k), u(k))         (one-step state residual)
+    and ``w_input_equiv`` = |e1| / |C B| is the input-additive disturbance (D = B w) that
+    produces e1 to first order. All bounds are max, p99 and RMS over the samples.
+    """
+    nm = model.normalisation
+    fr = free_run(model, u_phys, y_phys, washout)
+    ef = fr.y - fr.y_hat
+    un, yn = nm.u_to_model(u_phys), nm.y_to_model(y_phys)
+    N = len(un)
+    sy, su = nm.y_scale[0], nm.u_scale[0]
+
+    def window_state(a: int, b: int, guess: np.ndarray) -> np.ndarray:
+        """LS estimate of x(a) from y(a..b), then propagated to x(b)."""
+        uu, yy = un[a:b + 1], yn[a:b + 1]
+
+        def res(x0):
+            _, Y, _ = model.simulate(uu, x0)
+            r = Y[:, 0] - yy
+            return r if np.all(np.isfinite(r)) else np.full_like(yy, 1e3)
+
+        x0 = least_squares(res, guess, method="lm", xtol=1e-10, ftol=1e-10, max_nfev=100 * (model.n + 1)).x
+        X, _, _ = model.simulate(un[a:b], x0)
+        return X[-1], x0
+
+    e1, r = [], []
+    for k in range(max(washout, window), N - 1, every):
+        a = k - window + 1
+        xk, x0a = window_state(a, k, fr.x[a])
+        xpred = model.step(xk, un[k:k + 1])
+        e1.append(yn[k + 1] - float(model.output(xpred)[0]))
+        xk1, _ = window_state(a + 1, k + 1, model.step(x0a, un[a:a + 1]))
+        r.append(xk1 - xpred)
+    e1, R = np.array(e1), np.array(r)
+    CB = float((model.C @ reformulate(model).B)[0, 0])
+
+    def stats(v: np.ndarray) -> dict:
+        a = np.abs(v)
+        return {"max": float(a.max()), "p99": float(np.quantile(a, 0.99)), "rms": float(np.sqrt(np.mean(v * v)))}
+
+    rn = np.linalg.norm(R, axis=1)
+    out = {
+        "free_run": {"normalised": stats(ef / sy), "physical": stats(ef), "samples": int(ef.size)},
+        "one_step": {"normalised": stats(e1), "physical": stats(e1 * sy), "samples": int(e1.size),
+                     "state_residual_norm2": stats(rn),
+                     "state_residual_abs_max_per_state": np.abs(R).max(axis=0).tolist(),
+                     "C_B": CB},
+        "definition": residual_bounds.__doc__.split("\n\n", 1)[1].strip() if residual_bounds.__doc__ else "",
+    }
+    if abs(CB) > 1e-12:
+        w = e1 / abs(CB)
+        out["one_step"]["w_input_equiv"] = {"normalised": stats(w), "physical": stats(w * su)}
+    return out
+
+
+def diagnose(model: RnnModel, u_box_phys: tuple[float, float], val_u=None, val_y=None, washout: int = 50,
+             residuals: bool = True) -> dict:
+    r = reformulate(model)
+    d = {"spectral": {"rho_A_x": spectral_radius(model.A_x), "rho_A": spectral_radius(r.A)},
+         "pbh": pbh(model), "static_map": static_map_report(model, u_box_phys)}
+    if residuals and val_u is not None:
+        d["residuals_val"] = residual_bounds(model, val_u, val_y, washout)
+    return d

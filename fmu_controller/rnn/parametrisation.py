@@ -1,0 +1,114 @@
+"""Trainable parameter vector theta <-> model matrices of eq:plant_dynamics.
+
+theta holds the free (unmasked, :mod:`.structure`) entries of A_x, B_u, B_s, At, Bt, C in
+that order, row-major, then, if the centre is learned, the centre offsets (c_u, c_y):
+
+    u_0 = u_ref + u_scale c_u,   y_0 = y_ref + y_scale c_y
+
+so that with u~ = (u - u_ref) / u_scale and y~ = (y - y_ref) / y_scale (the fixed
+reference normalisation from the training ranges) the model reads
+u_n = u~ - c_u and y~ = C x + c_y. In (u_n, y_n) it is exactly the paper's class.
+The same unpacking works for numpy vectors and CasADi SX symbols.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from fmu_controller.rnn.model import Matrices, RnnModel
+from fmu_controller.rnn.normalisation import Normalisation
+from fmu_controller.rnn.structure import MATRICES, Structure
+
+
+@dataclass(frozen=True, eq=False)
+class Parametrisation:
+    n: int
+    m: int
+    nv: int
+    p: int
+    structure: Structure
+    learn_centre: bool
+
+    @property
+    def masks(self) -> dict[str, np.ndarray]:
+        return self.structure.masks(self.n, self.m, self.nv, self.p)
+
+    @property
+    def n_weights(self) -> int:
+        return int(sum(int(mk.sum()) for mk in self.masks.values()))
+
+    @property
+    def size(self) -> int:
+        return self.n_weights + (self.m + self.p if self.learn_centre else 0)
+
+    def unpack(self, theta: Any, xp: Any = np) -> tuple[Matrices, Any, Any]:
+        """(matrices, c_u, c_y); works on numpy arrays and CasADi SX/MX vectors."""
+        out, i = {}, 0
+        for name in MATRICES:
+            mk = self.masks[name]
+            r, c = mk.shape
+            if xp is np:
+                M = np.zeros((r, c))
+                k = int(mk.sum())
+                M[mk == 1] = theta[i:i + k]
+                i += k
+            else:
+                M = ca.SX.zeros(r, c) if isinstance(theta, ca.SX) else ca.MX.zeros(r, c)
+                for a in range(r):
+                    for b in range(c):
+                        if mk[a, b]:
+                            M[a, b] = theta[i]
+                            i += 1
+            out[name] = M
+        z = lambda r, c: np.zeros((r, c)) if xp is np else ca.DM.zeros(r, c)
+        mats = Matrices(A_x=out["A_x"], B_u=out["B_u"], D_w=z(self.n, 0), B_s=out["B_s"], At=out["At"],
+                        Bt=out["Bt"], Dt=z(self.nv, 0), C=out["C"])
+        if self.learn_centre:
+            c_u, c_y = theta[i:i + self.m], theta[i + self.m:i + self.m + self.p]
+        else:
+            c_u = np.zeros(self.m) if xp is np else ca.DM.zeros(self.m)
+            c_y = np.zeros(self.p) if xp is np else ca.DM.zeros(self.p)
+        return mats, c_u, c_y
+
+    def pack(self, model: RnnModel, ref: Normalisation) -> np.ndarray:
+        parts = [getattr(model, name)[self.masks[name] == 1] for name in MATRICES]
+        if self.learn_centre:
+            nm = model.normalisation
+            parts.append((np.array(nm.u_0) - np.array(ref.u_0)) / np.array(ref.u_scale))
+            parts.append((np.array(nm.y_0) - np.array(ref.y_0)) / np.array(ref.y_scale))
+        return np.concatenate(parts)
+
+    def to_model(self, theta: np.ndarray, ref: Normalisation, ts_s: float, activation: str,
+                 centre: tuple[np.ndarray, np.ndarray] | None = None) -> RnnModel:
+        """The model for theta; the centre is the learned one, or ``centre`` (physical), or ref's."""
+        mats, c_u, c_y = self.unpack(np.asarray(theta, float))
+        if self.learn_centre:
+            u0 = np.array(ref.u_0) + np.array(ref.u_scale) * c_u
+            y0 = np.array(ref.y_0) + np.array(ref.y_scale) * c_y
+        elif centre is not None:
+            u0, y0 = centre
+        else:
+            u0, y0 = ref.u_0, ref.y_0
+        return RnnModel(A_x=mats.A_x, B_u=mats.B_u, B_s=mats.B_s, At=mats.At, Bt=mats.Bt, C=mats.C,
+                        normalisation=ref.with_centre(u0, y0), ts_s=ts_s, activation=activation,
+                        structure=self.structure)
+
+    def initial(self, rng: np.random.Generator, rho0: float = 0.8) -> np.ndarray:
+        """Seeded random initial theta: A_x with spectral radius rho0, others ~ N(0, 1/fan_in)."""
+        mk = self.masks
+        A = rng.standard_normal((self.n, self.n)) * mk["A_x"]
+        r = np.max(np.abs(np.linalg.eigvals(A)))
+        A = A * (rho0 / r) if r > 0 else A
+        mats = {"A_x": A,
+                "B_u": rng.standard_normal((self.n, self.m)) * 0.5,
+                "B_s": rng.standard_normal((self.n, self.nv)) / np.sqrt(self.nv),
+                "At": rng.standard_normal((self.nv, self.n)) / np.sqrt(self.n),
+                "Bt": rng.standard_normal((self.nv, self.m)),
+                "C": rng.standard_normal((self.p, self.n)) / np.sqrt(self.n)}
+        parts = [mats[name][mk[name] == 1] for name in MATRICES]
+        if self.learn_centre:
+            parts.append(np.zeros(self.m + self.p))
+        return np.concatenate(parts)

@@ -1,0 +1,218 @@
+"""Training one model on the free-run simulation error (one start).
+
+Loss: the training record is cut into subsequences of ``seq_len`` samples every
+``stride`` samples; each subsequence j has its own initial state x0_j (a free variable,
+initialised from a free run of the initial model over the whole record); the model runs
+open loop over the subsequence and the squared output error, in reference-normalised
+units, is averaged over samples k >= ``washout`` (the first samples only settle x0_j):
+
+    J(theta, x0) = mean_{j, k >= washout} (y~_jk - C x_jk - c_y)^2 + weight_decay ||W||^2.
+
+Gradients come from CasADi (the step of :func:`fmu_controller.rnn.model.step_expr` in SX,
+rolled out by ``mapaccum``, mapped over subsequences, reverse mode); the optimiser is
+scipy L-BFGS-B. Every ``val_every`` iterations the candidate is scored on the validation
+split in free run (:mod:`.metrics`); the best-validation snapshot is kept and training
+stops after ``patience`` checks without improvement (early stopping). Seeded.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, fields
+
+import casadi as ca
+import numpy as np
+from scipy.optimize import minimize
+
+from fmu_controller.errors import InputError, RuntimeFailure
+from fmu_controller.rnn.data import Dataset
+from fmu_controller.rnn.metrics import free_run
+from fmu_controller.rnn.model import RnnModel, step_expr
+from fmu_controller.rnn.normalisation import Normalisation
+from fmu_controller.rnn.parametrisation import Parametrisation
+from fmu_controller.rnn.sigmoid import get_sigmoid
+from fmu_controller.rnn.structure import Structure
+
+log = logging.getLogger(__name__)
+
+CENTRES = ("learned", "fixed", "inflection")
+
+
+@dataclass(frozen=True)
+class TrainSettings:
+    states: int = 8
+    neurons: int = 5
+    activation: str = "tanh"
+    structure: str = "cascade"
+    n_linear: int = 6
+    centre: str = "learned"
+    seq_len: int = 200
+    stride: int = 100
+    washout: int = 25
+    eval_washout: int = 50
+    max_iter: int = 2000
+    val_every: int = 50
+    patience: int = 8
+    weight_decay: float = 1e-6
+    seed: int = 0
+    starts: int = 1
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        ints = ("states", "neurons", "n_linear", "seq_len", "stride", "washout", "eval_washout", "max_iter",
+                "val_every", "patience", "seed", "starts", "threads")
+        for k in ints:
+            v = getattr(self, k)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise InputError(f"{k}: must be an integer, got {v!r}")
+        for k in ("states", "neurons", "seq_len", "stride", "max_iter", "val_every", "patience", "starts", "threads"):
+            if getattr(self, k) < 1:
+                raise InputError(f"{k}: must be >= 1, got {getattr(self, k)}")
+        if self.seed < 0 or self.washout < 0 or self.eval_washout < 1:
+            raise InputError("seed, washout must be >= 0 and eval_washout >= 1")
+        if self.washout >= self.seq_len:
+            raise InputError(f"washout ({self.washout}) must be shorter than seq_len ({self.seq_len})")
+        if self.centre not in CENTRES:
+            raise InputError(f"centre: must be one of {CENTRES}, got {self.centre!r}")
+        if not (np.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise InputError(f"weight_decay: must be >= 0, got {self.weight_decay}")
+        get_sigmoid(self.activation)
+        self.structure_obj()  # validates kind / n_linear
+
+    def structure_obj(self) -> Structure:
+        s = Structure(self.structure, self.n_linear if self.structure == "cascade" else 0)
+        s.masks(self.states, 1, self.neurons, 1)
+        return s
+
+    @staticmethod
+    def from_dict(d: dict) -> "TrainSettings":
+        known = {f.name for f in fields(TrainSettings)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise InputError(f"training settings: unknown key(s) {', '.join(unknown)}")
+        return TrainSettings(**d)
+
+    def to_dict(self) -> dict:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+@dataclass(frozen=True, eq=False)
+class TrainResult:
+    model: RnnModel
+    theta: np.ndarray
+    seed: int
+    val_fit: float
+    iterations: int
+    seconds: float
+    history: list = field(default_factory=list)   # (iteration, loss, val_fit)
+
+
+def reference_normalisation(ds: Dataset) -> Normalisation:
+    return Normalisation.from_ranges(ds.train.u.min(), ds.train.u.max(), ds.train.y.min(), ds.train.y.max())
+
+
+class _Loss:
+    """CasADi loss J(z) and gradient, z = [theta; vec(x0_1 .. x0_S)]."""
+
+    def __init__(self, par: Parametrisation, s: TrainSettings, ut: np.ndarray, yt: np.ndarray):
+        L = s.seq_len
+        starts = list(range(0, len(ut) - L + 1, s.stride))
+        if not starts:
+            raise InputError(f"training split has {len(ut)} samples, fewer than seq_len={L}")
+        self.starts, self.L, self.n = starts, L, par.n
+        S = len(starts)
+        th = ca.SX.sym("theta", par.size)
+        x, u = ca.SX.sym("x", par.n), ca.SX.sym("u", par.m)
+        mats, c_u, c_y = par.unpack(th, ca)
+        xn, y, _ = step_expr(mats, get_sigmoid(s.activation), x, u - c_u, ca.SX.zeros(0, 1), ca)
+        F = ca.Function("F", [x, u, th], [xn, y + c_y])
+        roll = F.mapaccum("roll", L)
+        x0 = ca.MX.sym("x0", par.n)
+        U = ca.MX.sym("U", par.m, L)
+        thm = ca.MX.sym("th", par.size)
+        G = ca.Function("G", [x0, U, thm], [roll(x0, U, thm)[1]])
+        Gm = G.map(S, "thread", s.threads) if s.threads > 1 else G.map(S)
+        Uall = np.concatenate([ut[a:a + L] for a in starts])[None, :]
+        Yall = np.concatenate([yt[a:a + L] for a in starts])[None, :]
+        Wm = np.tile((np.arange(L) >= s.washout).astype(float), S)[None, :]
+        z = ca.MX.sym("z", par.size + par.n * S)
+        X0 = ca.reshape(z[par.size:], par.n, S)
+        Yh = Gm(X0, ca.DM(Uall), z[:par.size])
+        e = (Yh - ca.DM(Yall)) * ca.DM(Wm)
+        J = ca.sumsqr(e) / float(Wm.sum()) + s.weight_decay * ca.sumsqr(z[:par.n_weights])
+        self.fg = ca.Function("loss", [z], [J, ca.gradient(J, z)])
+
+    def __call__(self, zv: np.ndarray) -> tuple[float, np.ndarray]:
+        J, g = self.fg(zv)
+        Jf = float(J)
+        if not np.isfinite(Jf):
+            return 1e10, np.zeros_like(zv)
+        return Jf, np.asarray(g).ravel()
+
+
+class _Stop(Exception):
+    pass
+
+
+def train_single(ds: Dataset, s: TrainSettings, seed: int, centre: tuple | None = None) -> TrainResult:
+    """Train one start; ``centre`` (physical u_0, y_0) is used when s.centre != 'learned'."""
+    t0 = time.perf_counter()
+    ref = reference_normalisation(ds)
+    par = Parametrisation(s.states, 1, s.neurons, 1, s.structure_obj(), s.centre == "learned")
+    ut = ref.u_to_model(ds.train.u)
+    yt = ref.y_to_model(ds.train.y)
+    if centre is not None and s.centre != "learned":
+        # fixed/inflection centre: shift the data so the model sees (u - u_0)/su, (y - y_0)/sy
+        fixed = ref.with_centre(*centre)
+        ut, yt = fixed.u_to_model(ds.train.u), fixed.y_to_model(ds.train.y)
+    loss = _Loss(par, s, ut, yt)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 20240]))
+    theta0 = par.initial(rng)
+    to_model = lambda th: par.to_model(th, ref, ds.ts_s, s.activation, centre if s.centre != "learned" else None)
+    X, _, _ = to_model(theta0).simulate(ut)
+    z0 = np.concatenate([theta0, X[loss.starts].ravel()])  # column-major vec of (n, S)
+    best = {"fit": -np.inf, "theta": theta0, "it": 0}
+    hist: list = []
+    state = {"it": 0, "since": 0}
+
+    def score(th) -> float:
+        try:
+            return free_run(to_model(th), ds.val.u, ds.val.y, s.eval_washout).nrmse_fit
+        except Exception as exc:  # a diverging candidate scores -inf, never stops training
+            log.debug("validation of a candidate failed: %s", exc)
+            return -np.inf
+
+    def callback(intermediate_result) -> None:
+        state["it"] += 1
+        it = state["it"]
+        if it % s.val_every and it != s.max_iter:
+            return
+        th = intermediate_result.x[:par.size].copy()
+        fit = score(th)
+        hist.append((it, float(intermediate_result.fun), fit))
+        if fit > best["fit"]:
+            best.update(fit=fit, theta=th, it=it)
+            state["since"] = 0
+        else:
+            state["since"] += 1
+        log.info("seed %d iter %4d  loss %.3e  val fit %6.2f %%  (best %.2f %% @ %d, %.0f s)", seed, it,
+                 intermediate_result.fun, fit, best["fit"], best["it"], time.perf_counter() - t0)
+        if state["since"] >= s.patience:
+            raise StopIteration
+
+    log.info("seed %d: %d parameters + %d initial-state variables, %d subsequences of %d samples",
+             seed, par.size, z0.size - par.size, len(loss.starts), s.seq_len)
+    try:
+        res = minimize(loss, z0, jac=True, method="L-BFGS-B", callback=callback,
+                       options={"maxiter": s.max_iter, "maxfun": 3 * s.max_iter, "maxcor": 20,
+                                "ftol": 1e-14, "gtol": 1e-10})
+        final = res.x[:par.size]
+    except RuntimeError as exc:
+        raise RuntimeFailure(f"training failed: {exc}") from None
+    fit_final = score(final)
+    if fit_final > best["fit"]:
+        best.update(fit=fit_final, theta=final.copy(), it=state["it"])
+    if not np.isfinite(best["fit"]):
+        raise RuntimeFailure(f"training seed {seed}: no candidate simulated finitely on validation")
+    return TrainResult(model=to_model(best["theta"]), theta=best["theta"], seed=int(seed), val_fit=float(best["fit"]),
+                       iterations=state["it"], seconds=time.perf_counter() - t0, history=hist)
