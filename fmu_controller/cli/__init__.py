@@ -20,7 +20,7 @@ EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_RUNTIME = 0, 1, 2, 3
 #: sub-command name -> module under fmu_controller.cli (None: belongs to a later issue)
 COMMANDS: dict[str, str | None] = {
     "data": "fmu_controller.cli.data_cmd",
-    "identify": None,
+    "identify": "fmu_controller.cli.identify_cmd",
     "design": None,
     "certify": None,
     "build": "fmu_controller.cli.build_cmd",
