@@ -1,0 +1,203 @@
+"""Observer design: prop:dISS_observer, eq:LMIs_observer, Steps 1-4 with Algorithm 1.
+
+Synthesis variables (scaled coordinates, see model.Scaling): P (= P_o), s (S_o = diag(s)),
+N (= P_o L), N~ (= S_o L~). With H_o and gamma_o fixed:
+
+Step 2 (restricted problem, eq:dISS_condition_obs .. eq:locality_set_dISS_obs1):
+    M_obs(P, S, N, N~) >= eps I   with
+    M_obs = [[P - P/g,          -(S At - N~ C)',  0,              (P A - N C)'],
+             [-(S At - N~ C),   2 S H,            [-S Dt, N~],    (P B_q)'    ],
+             [0,                [-S Dt, N~]',     diag(Qw0,Qe0)/2,[P D, -N]'  ],
+             [P A - N C,        P B_q,            [P D, -N],      P           ]]
+    (Q_{o,x} = P/g, Q_{o,w_o} = diag(Q_w0, Q_eta0)/2 eliminated exactly, see certificates.py;
+    DEVIATION: the noise block is [P D, -N], the paper prints [P D, N]),
+    [[P/g, At_i'], [At_i, (v_bar_i - c_w,i)^2]] >= 0 for i in I(H)  (exact locality_w).
+Step 4 (full problem): adds eq:locality_set_dISS_obs2
+    [[P/(2g), 0, C'N~_i'], [0, Q_eta0/2, N~_i'], [N~_i C, N~_i, v_bar_i^2 s_i^2]] >= 0.
+    The paper fixes S from Step 2 so that s_i^2 is a constant. DEVIATION (contains the
+    paper's choice): S stays free and s_i^2 is replaced by its tangent lower bound
+    2 s0_i s_i - s0_i^2 <= s_i^2 at the Step-2 value s0, which makes the LMI a sufficient
+    (inner) convex restriction that is exact at s = s0; ``refine_iterations`` repeats it.
+``locality_reserve`` r: the SDP uses (1 - r) v_bar_i in both locality LMIs (room for the tube).
+Objective f_o(P_o) shaping E(P_o/gamma_o): output (sum_r of gamma c_r' P^-1 c_r via Schur),
+trace ((P/g)^-1), logdet (-log det P) or maxeig (max tau, P/g >= tau I).
+Conditioning: mu I <= P <= cond_max mu I.
+L = P^-1 N, L~ = S^-1 N~; then every LMI is rebuilt in numpy in original coordinates and
+the solution is accepted only if that certificate passes.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import cvxpy as cp
+import numpy as np
+
+from fmu_controller.design import certificates as cert
+from fmu_controller.design.exceptions import DesignInfeasible
+from fmu_controller.design.model import DisturbanceSets, LureModel, Scaling, check_detectable
+from fmu_controller.design.results import ObserverDesign
+from fmu_controller.design.sdp import SdpLog, psd, solve_and_accept, value
+from fmu_controller.design.search import Candidate, h_schedule, parameters_update, search_gamma
+from fmu_controller.design.sector import v_bar_vector
+from fmu_controller.design.settings import ObserverSettings
+
+log = logging.getLogger(__name__)
+
+
+def _objective(P, gamma, Cy, kind, n):
+    if kind == "logdet":
+        return -cp.log_det(P), []
+    if kind == "maxeig":
+        tau = cp.Variable(nonneg=True)
+        return -tau, [P / gamma - tau * np.eye(n) >> 0]
+    if kind == "trace":
+        X = cp.Variable((n, n), symmetric=True)
+        return cp.trace(X), [cp.bmat([[X, np.eye(n)], [np.eye(n), P / gamma]]) >> 0]
+    ts = cp.Variable(Cy.shape[0], nonneg=True)
+    cons = [cp.bmat([[cp.reshape(ts[r], (1, 1), order="C"), Cy[r:r + 1]], [Cy[r:r + 1].T, P / gamma]]) >> 0
+            for r in range(Cy.shape[0])]
+    return cp.sum(ts), cons
+
+
+def _solve_point(m, sets, ms, ss, sc, h, gamma, settings, sdp_log, step, s0=None):
+    """One SDP of Step 2 (s0 None) or Step 4 (tangent at s0). Returns ObserverDesign or None."""
+    n, nu, p, d = ms.n, ms.nu, ms.p, ms.d
+    eps = settings.sdp.margin
+    vb = v_bar_vector(h, m.sigmoid)
+    loc = cert.local_indices(h)
+    keep = 1.0 - settings.locality_reserve
+    budgets = keep * cert.observer_budgets(ms, ss, vb)
+    if any(budgets[i] <= 0 for i in loc):
+        return None
+    P = cp.Variable((n, n), symmetric=True)
+    s = cp.Variable(nu)
+    N = cp.Variable((n, p))
+    Nt = cp.Variable((nu, p))
+    mu = cp.Variable(nonneg=True)
+    S = cp.diag(s)
+    H = np.diag(h)
+    Qw = 0.5 * np.block([[ss.Q_w0, np.zeros((d, p))], [np.zeros((p, d)), ss.Q_eta0]])
+    r21 = -(S @ ms.At - Nt @ ms.C)
+    r41 = P @ ms.A - N @ ms.C
+    r23 = cp.hstack([-S @ ms.Dt, Nt])
+    r43 = cp.hstack([P @ ms.D, -N])
+    M = cp.bmat([[P - P / gamma, r21.T, np.zeros((n, d + p)), r41.T],
+                 [r21, 2 * S @ H, r23, (P @ ms.B_q).T],
+                 [np.zeros((d + p, n)), r23.T, Qw, r43.T],
+                 [r41, P @ ms.B_q, r43, P]])
+    cons = [psd(M, eps), s >= eps, P >> mu * np.eye(n), P << settings.sdp.cond_max * mu * np.eye(n), mu >= eps]
+    for i in loc:
+        cons.append(psd(cp.bmat([[P / gamma, ms.At[i:i + 1].T],
+                                 [ms.At[i:i + 1], np.array([[budgets[i] ** 2]])]]), 0.0))
+    if s0 is not None:
+        for i in loc:
+            rhs = (keep * vb[i]) ** 2 * (2 * s0[i] * s[i] - s0[i] ** 2)
+            cons.append(psd(cp.bmat([
+                [P / (2 * gamma), np.zeros((n, p)), ms.C.T @ Nt[i:i + 1].T],
+                [np.zeros((p, n)), ss.Q_eta0 / 2, Nt[i:i + 1].T],
+                [Nt[i:i + 1] @ ms.C, Nt[i:i + 1], cp.reshape(rhs, (1, 1), order="C")]]), 0.0))
+    Cy = m.C @ sc.Tx
+    obj, extra = _objective(P, gamma, Cy, settings.objective, n)
+    prob = cp.Problem(cp.Minimize(obj), cons + extra)
+    holder = {}
+
+    def certify():
+        Pv, sv, Nv, Ntv = value(P), value(s), value(N), value(Nt)
+        Pv = 0.5 * (Pv + Pv.T)
+        des = ObserverDesign(L=sc.L_back(np.linalg.solve(Pv, Nv)), Lt=sc.Lt_back(Ntv / sv[:, None]),
+                             P=sc.P_back(Pv), gamma=gamma, h=h, s=sv, v_bar=vb, objective=settings.objective)
+        rep = cert.certify_observer(m, sets, des)
+        if s0 is None:  # Step 2 does not impose locality_eta yet
+            rep = type(rep)(tuple(c for c in rep.certificates if "locality_eta" not in c.name), rep.cond_P)
+        holder["design"] = des
+        return rep
+
+    ok, rep, status = solve_and_accept(prob, settings.sdp, certify, sdp_log, step, h, gamma)
+    if not ok:
+        return None
+    des = holder["design"]
+    objval = _objective_value(des, m.C, settings.objective)
+    return Candidate(gamma, objval, (des, rep, status))
+
+
+def _objective_value(des: ObserverDesign, C, kind) -> float:
+    """The objective in original coordinates (comparable across gamma and H)."""
+    Pi = des.shape_matrix
+    if kind == "logdet":
+        return -float(np.linalg.slogdet(Pi)[1])
+    if kind == "maxeig":
+        return float(1.0 / np.linalg.eigvalsh(Pi)[0])
+    if kind == "trace":
+        return float(np.trace(np.linalg.inv(Pi)))
+    return float(sum(cert.support(Pi, C[r]) ** 2 for r in range(C.shape[0])))
+
+
+def _evaluate(m, sets, ms, ss, sc, h, gamma, settings, sdp_log):
+    c2 = _solve_point(m, sets, ms, ss, sc, h, gamma, settings, sdp_log, "observer.step2")
+    if c2 is None:
+        return None
+    best = None
+    s0 = c2.result[0].s
+    for k in range(1 + settings.refine_iterations):
+        c4 = _solve_point(m, sets, ms, ss, sc, h, gamma, settings, sdp_log, "observer.step4", s0=s0)
+        if c4 is None:
+            break
+        if best is None or c4.objective < best.objective:
+            best = c4
+        s0 = c4.result[0].s
+    return best
+
+
+def design_observer(model: LureModel, sets: DisturbanceSets, settings: ObserverSettings | None = None) -> ObserverDesign:
+    """Steps 1-4 of Section 4 (with Algorithm 1 or the grid search); raises
+    NotDetectableError before any SDP and DesignInfeasible naming the last (H, gamma)."""
+    settings = settings or ObserverSettings()
+    sets.check_against(model)
+    check_detectable(model)
+    sc = Scaling.normalising(model, sets) if settings.sdp.scale else Scaling.identity(model)
+    ms, ss = sc.model(model), sc.sets(sets)
+    sdp_log = SdpLog()
+    t0 = time.perf_counter()
+    srch = settings.search
+    last_h, last_g = None, None
+    best = None
+
+    def budget():
+        return sdp_log.count < srch.max_sdp
+
+    if srch.strategy == "algorithm1":
+        h, g = np.ones(model.nu), 1.0
+        while budget() and h.max() <= srch.h_max + 1e-12:
+            last_h, last_g = h, g
+            best = _evaluate(model, sets, ms, ss, sc, h, g, settings, sdp_log)
+            if best is not None:
+                break
+            h, g = parameters_update(h, g, srch.gamma_max, srch.eps_h, srch.eps_gamma)
+    else:
+        for h in h_schedule(model.nu, srch, model.sigmoid):
+            if not budget():
+                break
+            last_h = h
+
+            def ev(g, h=h):
+                nonlocal last_g
+                last_g = g
+                return _evaluate(model, sets, ms, ss, sc, h, g, settings, sdp_log)
+
+            best = search_gamma(ev, srch, budget)
+            if best is not None:
+                break
+    seconds = time.perf_counter() - t0
+    if best is None:
+        raise DesignInfeasible("observer (Steps 2-4)", "observer.dissipation/locality", last_h, last_g,
+                               sdp_log.count)
+    des, rep, status = best.result
+    out = ObserverDesign(L=des.L, Lt=des.Lt, P=des.P, gamma=des.gamma, h=des.h, s=des.s, v_bar=des.v_bar,
+                         objective=settings.objective, objective_value=best.objective, sdp_count=sdp_log.count,
+                         seconds=seconds, status=status, certificates=tuple(rep.certificates),
+                         search_log=tuple(r.to_dict() for r in sdp_log.records))
+    log.info("observer: H=%s gamma=%.4g, %d SDPs in %.2fs, worst min_eig %.3e (%s), cond(P)=%.3g",
+             np.round(out.h, 4).tolist(), out.gamma, out.sdp_count, seconds, rep.worst.min_eig, rep.worst.name,
+             rep.cond_P.get("observer", float("nan")))
+    return out

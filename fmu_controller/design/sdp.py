@@ -1,0 +1,106 @@
+"""cvxpy + Clarabel solve wrapper with the acceptance rule of SPEC §5 and a log of every SDP.
+
+Acceptance: a solve is accepted only if the numpy certificate (rebuilt in original
+coordinates, :mod:`fmu_controller.design.certificates`) passes. "optimal" with a failing
+certificate is rejected; "optimal_inaccurate", "solver_error", iteration limits etc. are
+failures unless the certificate passes, in which case acceptance is logged with the status.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import cvxpy as cp
+import numpy as np
+
+from fmu_controller.design.results import CertificateReport
+from fmu_controller.design.settings import SdpSettings
+
+log = logging.getLogger(__name__)
+
+OPTIMAL = "optimal"
+
+
+@dataclass(frozen=True)
+class SolveRecord:
+    step: str
+    h: tuple
+    gamma: float
+    status: str
+    seconds: float
+    accepted: bool
+    worst: str = ""
+    worst_min_eig: float = float("nan")
+    objective: float = float("nan")
+
+    def to_dict(self) -> dict:
+        return {"step": self.step, "h": list(self.h), "gamma": self.gamma, "status": self.status,
+                "seconds": round(self.seconds, 4), "accepted": self.accepted, "worst": self.worst,
+                "worst_min_eig": self.worst_min_eig, "objective": self.objective}
+
+
+@dataclass
+class SdpLog:
+    records: list = field(default_factory=list)
+
+    @property
+    def count(self) -> int:
+        return len(self.records)
+
+    @property
+    def seconds(self) -> float:
+        return float(sum(r.seconds for r in self.records))
+
+
+def psd(M, eps: float):
+    """cvxpy constraint M >= eps I on a symmetrised expression."""
+    M = 0.5 * (M + M.T)
+    return M >> eps * np.eye(M.shape[0])
+
+
+def _call_solver(problem: cp.Problem, settings: SdpSettings) -> str:
+    """Run Clarabel; returns the cvxpy status string (errors -> "solver_error")."""
+    opts = {}
+    if settings.max_iter is not None:
+        opts["max_iter"] = int(settings.max_iter)
+    try:
+        problem.solve(solver=cp.CLARABEL, verbose=settings.verbose, **opts)
+    except cp.error.SolverError as exc:
+        log.debug("Clarabel error: %s", exc)
+        return "solver_error"
+    return str(problem.status)
+
+
+def solve_and_accept(problem: cp.Problem, settings: SdpSettings, certify: Callable[[], CertificateReport | None],
+                     sdp_log: SdpLog, step: str, h, gamma: float) -> tuple[bool, CertificateReport | None, str]:
+    """Solve, then certify in numpy; returns (accepted, report, status)."""
+    t0 = time.perf_counter()
+    status = _call_solver(problem, settings)
+    seconds = time.perf_counter() - t0
+    report = None
+    if status not in ("infeasible", "unbounded", "infeasible_inaccurate", "unbounded_inaccurate"):
+        try:
+            report = certify()
+        except (np.linalg.LinAlgError, ValueError, TypeError, ArithmeticError) as exc:
+            log.debug("%s: no certificate from status %s (%s)", step, status, exc)
+            report = None
+    accepted = report is not None and report.passed
+    if accepted and status != OPTIMAL:
+        log.info("%s h=%s gamma=%.4g: accepted by certificate despite solver status %s", step, h, gamma, status)
+    if status == OPTIMAL and report is not None and not report.passed:
+        log.info("%s h=%s gamma=%.4g: status optimal but certificate failed (%s)", step, h, gamma,
+                 report.failed[:2])
+    worst = report.worst if report is not None and report.certificates else None
+    val = problem.value if (problem.value is not None and np.isfinite(problem.value)) else float("nan")
+    sdp_log.records.append(SolveRecord(step, tuple(float(x) for x in np.ravel(h)), float(gamma), status, seconds,
+                                       accepted, worst.name if worst else "", worst.min_eig if worst else float("nan"),
+                                       float(val)))
+    return accepted, report, status
+
+
+def value(x) -> np.ndarray:
+    if x.value is None:
+        raise ValueError("variable has no value")
+    return np.array(x.value, dtype=float)
