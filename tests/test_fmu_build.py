@@ -11,7 +11,6 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 import plant_models  # noqa: F401  (imported before any FMU load)
@@ -24,24 +23,6 @@ from plant_models.phplant_fmu import PhPlant as PhPlantSlave
 
 pytestmark = pytest.mark.fmu
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def session_fmu(tmp_path_factory) -> str:
-    out = tmp_path_factory.getbasetemp() / "fmus"
-    target = out / "PhPlant.fmu"
-    if not target.exists():
-        build_fmu(PH_PLANT, out)
-    return str(target)
-
-
-@pytest.fixture(scope="module")
-def fmu(tmp_path_factory):
-    return session_fmu(tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def md(fmu):
-    return read_model_description(fmu)
 
 
 def run_fmpy_cli(*args):

@@ -10,13 +10,12 @@ import shutil
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description, simulate_fmu
+from fmpy import extract, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.simulation import instantiate_fmu
 
 import plant_models  # noqa: F401  (imported before any FMU load, see module docstring)
-from fmu_controller.fmu_build import build_fmu
-from fmu_controller.fmu_catalog import PH_PLANT
+
 from plant_models.noise import NoiseSource
 from plant_models.ph_plant import PhPlant as PythonPlant
 from plant_models.ph_plant import PhPlantConfig, steady_ph
@@ -24,25 +23,6 @@ from plant_models.ph_plant import PhPlantConfig, steady_ph
 pytestmark = pytest.mark.fmu
 TS = 15.0
 NOMINAL = PhPlantConfig()
-
-
-def session_fmu(tmp_path_factory) -> str:
-    out = tmp_path_factory.getbasetemp() / "fmus"
-    target = out / "PhPlant.fmu"
-    if not target.exists():
-        build_fmu(PH_PLANT, out)
-    return str(target)
-
-
-@pytest.fixture(scope="module")
-def fmu(tmp_path_factory):
-    return session_fmu(tmp_path_factory)
-
-
-@pytest.fixture(scope="module")
-def md(fmu):
-    return read_model_description(fmu)
-
 
 def inputs(stop, u, q1=((0.0, NOMINAL.q1),), q2=((0.0, NOMINAL.q2),)):
     """Piecewise-constant (u, q1, q2) as an fmpy input table; each arg: ((t_from, value), ...)."""
@@ -56,14 +36,12 @@ def inputs(stop, u, q1=((0.0, NOMINAL.q1),), q2=((0.0, NOMINAL.q2),)):
         rows.append((t, *(value(signals[k], t) for k in ("u", "q1", "q2"))))
     return np.array(rows, dtype=[("time", float), ("u", float), ("q1", float), ("q2", float)])
 
-
 def simulate(fmu, u, stop=300.0, start_values=None, **flows):
     sv = {"u0": 15.55, "noise_amplitude": 0.0, **(start_values or {})}
     r = simulate_fmu(fmu, start_time=0.0, stop_time=stop, output_interval=TS, input=inputs(stop, u, **flows),
                      start_values=sv)
     assert r["time"][-1] == stop  # a discard would end the run early and silently
     return r
-
 
 def python_trace(n, u, cfg=NOMINAL, u0=15.55, q1=None, q2=None):
     """pH of the plain Python plant at t = 0, TS, ..., n TS (flows as functions of the step start)."""
@@ -74,7 +52,6 @@ def python_trace(n, u, cfg=NOMINAL, u0=15.55, q1=None, q2=None):
         p.step(u, TS, q1=None if q1 is None else q1(t), q2=None if q2 is None else q2(t))
         out.append(p.ph)
     return np.array(out)
-
 
 @contextlib.contextmanager
 def instance(fmu, md, stop=3000.0, params=None, init=True):
@@ -98,13 +75,10 @@ def instance(fmu, md, stop=3000.0, params=None, init=True):
         f.freeInstance()
         shutil.rmtree(unz, ignore_errors=True)
 
-
 OUTS = ("y", "pH", "h", "Wa4", "Wb4", "u_applied")
-
 
 def read(f, vr):
     return f.getReal([vr[n] for n in OUTS])
-
 
 # (1) step responses ---------------------------------------------------------------------
 
@@ -117,7 +91,6 @@ def test_step_response_matches_reference_and_python_plant(fmu, u, ref):
         assert abs(r["pH"][k] - v) < 2e-3, (k, r["pH"][k], v)
     np.testing.assert_allclose(r["pH"], python_trace(20, u), rtol=0, atol=1e-12)
     np.testing.assert_array_equal(r["y"], r["pH"])  # noise_amplitude 0
-
 
 # (3) noise --------------------------------------------------------------------------------
 
@@ -132,11 +105,9 @@ def test_noise_is_seeded_bounded_and_one_sample_per_communication_point(fmu):
     expected = a["pH"] + NoiseSource(0.01, 7).samples(len(a))
     np.testing.assert_array_equal(a["y"], expected)
 
-
 def test_default_noise_amplitude_is_the_papers(md):
     starts = {v.name: v.start for v in md.modelVariables}
     assert float(starts["noise_amplitude"]) == 0.01
-
 
 # (4) bad values ---------------------------------------------------------------------------
 
@@ -159,7 +130,6 @@ def test_bad_flow_input_is_discarded_logged_and_recoverable(fmu, md, name, bad):
             f.doStep(k * TS, TS)
         assert f.getReal([vr["pH"]])[0] == pytest.approx(python_trace(4, 17.0)[-1], abs=1e-12)
 
-
 @pytest.mark.parametrize("t, h, reason", [(TS + 1.0, TS, "does not match the expected time"),
                                           (TS, 0.0, "must be finite and > 0"),
                                           (TS, -TS, "must be finite and > 0"),
@@ -177,14 +147,12 @@ def test_bad_step_is_refused(fmu, md, t, h, reason):
         f.doStep(TS, TS)  # the expected step still works
         assert f.getReal([vr["pH"]])[0] == python_trace(2, 15.55)[-1]
 
-
 def test_step_before_initialization_is_refused(fmu, md):
     with instance(fmu, md, init=False) as (f, vr, messages):
         with pytest.raises(FMICallException) as exc:
             f.doStep(0.0, TS)
         assert exc.value.status in (2, 3)
         assert "exitInitializationMode" in messages[-1][2]
-
 
 @pytest.mark.parametrize("params, reason", [({"u_min": 17.2}, "u_min, u_max"),
                                             ({"noise_amplitude": -0.1}, "noise amplitude"),
@@ -201,12 +169,10 @@ def test_invalid_parameter_makes_every_step_discard_with_reason(fmu, md, params,
             assert exc.value.status in (2, 3)
             assert reason in messages[-1][2]
 
-
 def test_u0_outside_limits_is_saturated_with_a_warning(fmu, md):
     with instance(fmu, md, params={"u0": 30.0}) as (f, vr, messages):
         assert any(c == "logStatusWarning" and "u0 = 30.0" in m for s, c, m in messages)
         assert f.getReal([vr["pH"], vr["u_applied"]]) == [steady_ph(NOMINAL.u_max, NOMINAL), NOMINAL.u_max]
-
 
 def test_fixed_parameter_change_after_initialization_is_ignored(fmu, md):
     with instance(fmu, md) as (f, vr, messages):
@@ -216,7 +182,6 @@ def test_fixed_parameter_change_after_initialization_is_ignored(fmu, md):
         f.setReal([vr["u"]], [17.0])
         f.doStep(0.0, TS)
         assert f.getReal([vr["u_applied"]]) == [17.0]
-
 
 # (5) communication step --------------------------------------------------------------------
 
@@ -231,7 +196,6 @@ def test_one_long_step_equals_two_short_steps(fmu, md, max_substep):
         b.doStep(15.0, 15.0)
         assert abs(a.getReal([vr["pH"]])[0] - b.getReal([vr["pH"]])[0]) < 1e-9
 
-
 def test_outputs_after_a_step_belong_to_its_end_for_any_step_sizes(fmu, md):
     cfg = PhPlantConfig(max_substep_s=0.5)
     ref = PythonPlant(cfg, u0=15.55)
@@ -244,7 +208,6 @@ def test_outputs_after_a_step_belong_to_its_end_for_any_step_sizes(fmu, md):
             t += h
             assert f.getReal([vr["pH"], vr["h"], vr["Wa4"], vr["Wb4"]]) == [ref.ph, ref.h, ref.Wa4, ref.Wb4]
 
-
 # (6) disturbances and level models -----------------------------------------------------------
 
 def test_disturbance_inputs_act_like_in_the_python_plant(fmu):
@@ -254,12 +217,10 @@ def test_disturbance_inputs_act_like_in_the_python_plant(fmu):
     np.testing.assert_allclose(r["pH"], python_trace(20, 15.55, q1=q1, q2=q2), rtol=0, atol=1e-12)
     assert r["pH"][3] == pytest.approx(r["pH"][0], abs=1e-9) and r["pH"][-1] < r["pH"][0] - 0.05
 
-
 @pytest.mark.parametrize("level", ["sqrt", "constant"])
 def test_level_model_parameter(fmu, level):
     r = simulate(fmu, 17.0, start_values={"level_model": level})
     np.testing.assert_allclose(r["pH"], python_trace(20, 17.0, cfg=PhPlantConfig(level=level)), rtol=0, atol=1e-12)
-
 
 # (7) actuator saturation -------------------------------------------------------------------
 
@@ -270,7 +231,6 @@ def test_saturation_and_applied_flow(fmu):
     assert high["u_applied"][0] == 15.55 and np.all(high["u_applied"][1:] == NOMINAL.u_max)
     low = simulate(fmu, 5.0)
     assert np.all(low["u_applied"][1:] == NOMINAL.u_min)
-
 
 # FMU state ----------------------------------------------------------------------------------
 
