@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -66,7 +67,9 @@ def _call_solver(problem: cp.Problem, settings: SdpSettings) -> str:
     if settings.max_iter is not None:
         opts["max_iter"] = int(settings.max_iter)
     try:
-        problem.solve(solver=cp.CLARABEL, verbose=settings.verbose, **opts)
+        with warnings.catch_warnings():  # inaccuracy is judged by the certificate, not the warning
+            warnings.simplefilter("ignore", UserWarning)
+            problem.solve(solver=cp.CLARABEL, verbose=settings.verbose, **opts)
     except cp.error.SolverError as exc:
         log.debug("Clarabel error: %s", exc)
         return "solver_error"

@@ -1,0 +1,107 @@
+"""Step 2f (tightening) and Step 3f's closed-form gamma_f, by ellipsoid support functions.
+numpy only: the runtime may import this module.
+
+    h_E(c) = max_{z in E(P/gamma)} c'z = sqrt(gamma c' P^-1 c)      (:func:`support_ellipsoid`)
+
+Tightened sets (ass:set, Section 5.3), boxes in normalised units:
+    Y~ = Y (-) C(E_c (+) E_o):   y in [y_min + w_y, y_max - w_y],  w_y = h_Ec(C') + h_Eo(C')
+    U~ = U (-) K E_c:            u in [u_min + w_u, u_max - w_u],  w_u = h_Ec(K')
+    V_c(H_c): |v_i| <= v_bar_c,i = v_bar_i(h_c,i) - h_Ec(At_K,i') - h_eta(Lt_i') - h_Eo(C'Lt_i')
+    V_o(H_o): |v_i| <= v_bar*_o,i = v_bar_i(h_o,i) - h_Ec(At_K,i') - max(h_Eo(At_i') + h_w(Dt_i'),
+                                                                     h_Eo(C'Lt_i') + h_eta(Lt_i'))
+(the max over a sum of independent sets is the sum of the supports, exact).
+
+Static law (prop:dISS with the Section 6 addition), for the fixed K, P_c, gamma_c: the setpoint
+(x_bar, u_bar) is certified iff v_s = At x_bar + Bt u_bar lies in V_c(H_c) cap V_o(H_o) and
+y_bar +- w_y, u_bar +- w_u lie in Y, U (:func:`static_law_certified`).
+
+Terminal set (opt:terminal_ingredients) with P_f fixed: each constraint LMI
+[[P_f, g'], [g, gamma~_f b^2]] >= 0 is scalar in gamma~_f = 1/gamma_f, so
+    gamma_f(x_bar, u_bar) = min_r b_r^2 / (g_r P_f^-1 g_r'),  b_r > 0 required,
+over the rows g = G_y C (b = tightened b_y - G_y C x_bar), g = G_u K (b = tightened b_u -
+G_u u_bar), g = At_K,i with b = v_bar_c,i - |v_s,i| (i in I(H_c)), b = v_bar*_o,i - |v_s,i|
+(i in I(H_o)) and b = v_bar_i(h_f,i) - |v_s,i| (i in I(H_f)). DEVIATIONS: the paper's
+eq:locality_constr_hf_terminal lacks the setpoint term |v_s,i| that its own proof uses, and
+writes v instead of v_bar; its cost eq:cost_terminal names gamma_f where the variable is
+gamma~_f (minimising gamma~_f maximises the terminal set).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from fmu_controller.design import certificates as cert
+from fmu_controller.design.model import DisturbanceSets, LureModel
+from fmu_controller.design.results import ObserverDesign, TerminalDesign, TubeDesign
+
+
+def support_ellipsoid(P: np.ndarray, gamma: float, c: np.ndarray) -> float:
+    """max_{z' P z <= gamma} c'z = sqrt(gamma c' P^-1 c)."""
+    c = np.asarray(c, float).ravel()
+    return float(math.sqrt(max(gamma * (c @ np.linalg.solve(P, c)), 0.0)))
+
+
+def tightening(m: LureModel, sets: DisturbanceSets, o: ObserverDesign, t: TubeDesign) -> dict:
+    AtK = m.At + m.Bt @ t.K
+    s_c = np.array([support_ellipsoid(t.P, t.gamma, AtK[i]) for i in range(m.nu)])
+    c_c, c1, c2 = cert.observer_offsets(m, sets, o)
+    v_c = np.where(t.h > 1.0, t.v_bar - s_c - c_c, np.inf)
+    v_o = np.where(o.h > 1.0, o.v_bar - s_c - np.maximum(c1, c2), np.inf)
+    w_y = np.array([support_ellipsoid(t.P, t.gamma, m.C[r]) + support_ellipsoid(o.P, o.gamma, m.C[r])
+                    for r in range(m.p)])
+    w_u = np.array([support_ellipsoid(t.P, t.gamma, t.K[s]) for s in range(m.m)])
+    return {"v_c": v_c, "v_o": v_o, "v_nominal": np.minimum(v_c, v_o), "w_y": w_y, "w_u": w_u}
+
+
+def tightened_bounds(tight: dict, y_min, y_max, u_min, u_max) -> dict:
+    y_lo, y_hi = np.asarray(y_min, float) + tight["w_y"], np.asarray(y_max, float) - tight["w_y"]
+    u_lo, u_hi = np.asarray(u_min, float) + tight["w_u"], np.asarray(u_max, float) - tight["w_u"]
+    return {"y_lo": y_lo, "y_hi": y_hi, "u_lo": u_lo, "u_hi": u_hi,
+            "empty": bool(np.any(y_lo >= y_hi) or np.any(u_lo >= u_hi) or np.any(tight["v_nominal"] <= 0))}
+
+
+def static_law_certified(m: LureModel, tight: dict, x_bar, u_bar, y_min, y_max, u_min, u_max) -> tuple[bool, list[str]]:
+    x_bar, u_bar = np.asarray(x_bar, float).ravel(), np.asarray(u_bar, float).ravel()
+    vs = m.At @ x_bar + m.Bt @ u_bar
+    y = m.C @ x_bar
+    why = []
+    for i in np.flatnonzero(np.abs(vs) > tight["v_nominal"]):
+        why.append(f"neuron {i}: |v_s| = {abs(vs[i]):.4g} > {tight['v_nominal'][i]:.4g}")
+    if np.any(y - tight["w_y"] < y_min) or np.any(y + tight["w_y"] > y_max):
+        why.append("output tube around y_bar leaves Y")
+    if np.any(u_bar - tight["w_u"] < u_min) or np.any(u_bar + tight["w_u"] > u_max):
+        why.append("input tube around u_bar leaves U")
+    return not why, why
+
+
+def terminal_gamma(m: LureModel, K: np.ndarray, f: TerminalDesign, tight: dict, bounds: dict,
+                   x_bar, u_bar) -> float:
+    """Closed-form gamma_f(x_bar, u_bar) for the fixed P_f; 0.0 if the setpoint admits no
+    terminal set (some b_r <= 0)."""
+    x_bar, u_bar = np.asarray(x_bar, float).ravel(), np.asarray(u_bar, float).ravel()
+    vs = m.At @ x_bar + m.Bt @ u_bar
+    AtK = m.At + m.Bt @ K
+    rows, bs = [], []
+    y = m.C @ x_bar
+    for r in range(m.p):
+        rows += [m.C[r], m.C[r]]
+        bs += [bounds["y_hi"][r] - y[r], y[r] - bounds["y_lo"][r]]
+    for s in range(m.m):
+        rows += [K[s], K[s]]
+        bs += [bounds["u_hi"][s] - u_bar[s], u_bar[s] - bounds["u_lo"][s]]
+    from fmu_controller.design.sector import v_bar_vector
+    vf = v_bar_vector(f.h, m.sigmoid)
+    for i in range(m.nu):
+        lim = min(tight["v_nominal"][i], vf[i])
+        if math.isfinite(lim):
+            rows.append(AtK[i])
+            bs.append(lim - abs(vs[i]))
+    g = math.inf
+    for row, b in zip(rows, bs):
+        if b <= 0:
+            return 0.0
+        den = float(row @ np.linalg.solve(f.P_f, row))
+        if den > 0:
+            g = min(g, b * b / den)
+    return g
