@@ -6,7 +6,9 @@
 - ``static_map``: the equilibrium map swept up and down over the box: single-valued?
   strictly monotone? largest local spectral radius of df/dx on the branch.
 - ``spectral``: rho(A_x) and rho(A) with A = A_x + B_s At (eq:plant_dynamics_q_open_loop;
-  the Jacobian at v = 0).
+  the Jacobian at v = 0). For the cascade structure A_x is block lower triangular and no
+  output state feeds the neurons, so rho(A_x) < 1 means the open-loop model is globally
+  incrementally exponentially stable (``cascade_globally_incrementally_stable``).
 - ``pbh``: PBH tests on the reformulated (A, B) (stabilisable, lem:NScond) and (A, C)
   (detectable, lem:NScond_obs): min over eigenvalues |lambda| >= 1 of the smallest singular
   value of [A - lambda I, B] resp. [A' - lambda I, C'] (relative to the matrix norm);
@@ -148,7 +150,9 @@ def residual_bounds(model: RnnModel, u_phys: np.ndarray, y_phys: np.ndarray, was
 def diagnose(model: RnnModel, u_box_phys: tuple[float, float], val_u=None, val_y=None, washout: int = 50,
              residuals: bool = True) -> dict:
     r = reformulate(model)
-    d = {"spectral": {"rho_A_x": spectral_radius(model.A_x), "rho_A": spectral_radius(r.A)},
+    rho_ax = spectral_radius(model.A_x)
+    d = {"spectral": {"rho_A_x": rho_ax, "rho_A": spectral_radius(r.A),
+                      "cascade_globally_incrementally_stable": (rho_ax < 1) if model.structure.kind == "cascade" else None},
          "pbh": pbh(model), "static_map": static_map_report(model, u_box_phys)}
     if residuals and val_u is not None:
         d["residuals_val"] = residual_bounds(model, val_u, val_y, washout)

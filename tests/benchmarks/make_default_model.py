@@ -2,7 +2,8 @@
 
 Pipeline (seeded, deterministic): ``rnnmpc data`` defaults (8000 samples, seed 0) ->
 ``rnnmpc identify`` with the default model settings below (8 states, 5 tanh neurons,
-cascade mask with 6 linear states, learned centre, 3 starts, selection on validation fit
+cascade mask with 6 linear states, learned centre, 3 starts, diagnostics over the input box
+[12.5, 17] ml/s, selection on validation fit
 among single-monotone-branch models). Prints the training time and the metrics.
 
     /work/venv/bin/python tests/benchmarks/make_default_model.py [--out PATH] [--starts K]
@@ -18,7 +19,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = ROOT / "fmu_controller" / "artefacts" / "ph_model.json"
 MODEL_ARGS = ["--states", "8", "--neurons", "5", "--structure", "cascade", "--n-linear", "6",
-              "--centre", "learned", "--seed", "0", "--max-iter", "2000"]
+              "--centre", "learned", "--seed", "0", "--max-iter", "2000", "--u-box", "12.5", "17"]
 
 
 def main() -> int:

@@ -1,0 +1,82 @@
+"""Identification benchmarks (prints its figures; not part of the test suite).
+
+  /work/venv/bin/python tests/benchmarks/bench_identify.py [--parts time,neurons,knobs] [--out F.json]
+
+- time:    training time of the default model (8 states, 5 tanh neurons, cascade, learned
+           centre, 3 starts, 2000 iterations max per start), target <= 15 min on 2 cores
+- neurons: test fit for 5, 10 and 20 neurons (default settings, 1 start)
+- knobs:   fit vs certifiability proxies for the knobs (centre learned / fixed /
+           inflection, cascade on / off), 1 start each: test NRMSE fit, rho(A_x),
+           rho(A_x + B_s At), single monotone equilibrium branch, max |v| at equilibria
+Data: `rnnmpc data` defaults (8000 samples, seed 0).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+
+from fmu_controller.artefact import jsonable
+from fmu_controller.rnn.data import Dataset, Split
+from fmu_controller.rnn.identify import IdentifySettings, identify
+from fmu_controller.rnn.training import TrainSettings
+from plant_models.datagen import DataSettings, generate
+
+
+def dataset() -> Dataset:
+    d = generate(DataSettings(samples=8000, seed=0))
+    cut = (0, 5000, 6500, 8000)
+    sp = [Split(d.u[a:b].copy(), d.y[a:b].copy()) for a, b in zip(cut[:-1], cut[1:])]
+    return Dataset(*sp, ts_s=float(d.time_s[1] - d.time_s[0]), source="rnnmpc data (8000, seed 0)", sha256="", kind="csv")
+
+
+def run(ds: Dataset, label: str, **kw) -> dict:
+    st = IdentifySettings(train=TrainSettings(**kw), residuals=False)
+    t0 = time.perf_counter()
+    res = identify(ds, st)
+    sec = time.perf_counter() - t0
+    d = res.diagnostics
+    row = {"label": label, "settings": kw, "seconds": sec,
+           "test_fit": res.metrics["test"]["nrmse_fit_percent"], "test_rmse": res.metrics["test"]["rmse"],
+           "val_fit": res.metrics["val"]["nrmse_fit_percent"],
+           "rho_A_x": d["spectral"]["rho_A_x"], "rho_A": d["spectral"]["rho_A"],
+           "single_monotone": d["static_map"]["single_monotone_branch"],
+           "v_abs_max": max(d["static_map"]["activation"]["v_abs_max"]),
+           "stabilisable": d["pbh"]["stabilisable"], "detectable": d["pbh"]["detectable"],
+           "centre": [res.model.normalisation.u_0[0], res.model.normalisation.y_0[0]]}
+    print(f"{label:34s} test fit {row['test_fit']:6.2f} %  RMSE {row['test_rmse']:.4f}  rho(A_x) {row['rho_A_x']:.3f}  "
+          f"rho(A) {row['rho_A']:.3f}  single monotone {str(row['single_monotone']):5s}  max|v| {row['v_abs_max']:6.2f}  "
+          f"centre ({row['centre'][0]:.2f}, {row['centre'][1]:.2f})  {sec:6.0f} s", flush=True)
+    return row
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description="identification benchmarks")
+    ap.add_argument("--parts", default="time,neurons,knobs")
+    ap.add_argument("--out", default=None)
+    a = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    ds = dataset()
+    parts = a.parts.split(",")
+    out: dict = {}
+    if "time" in parts:
+        print("== training time of the default model (3 starts) ==")
+        out["default"] = run(ds, "default (cascade, learned, 3 starts)", starts=3)
+        print(f"training time: {out['default']['seconds'] / 60:.1f} min (target <= 15 min)")
+    if "neurons" in parts:
+        print("== fit vs number of neurons (1 start, cascade, learned centre) ==")
+        out["neurons"] = [run(ds, f"{nv} neurons", neurons=nv) for nv in (5, 10, 20)]
+    if "knobs" in parts:
+        print("== fit vs certifiability knobs (1 start) ==")
+        out["knobs"] = [run(ds, f"structure={s}, centre={c}", structure=s, centre=c)
+                        for s in ("full", "cascade") for c in ("fixed", "inflection", "learned")]
+    if a.out:
+        with open(a.out, "w") as fh:
+            json.dump(jsonable(out), fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
