@@ -1,0 +1,180 @@
+"""The FHOCP opt:NMPC as one stage-ordered CasADi SX NLP, and the same constraints in numpy.
+
+Decision vector (multiple shooting, stage-ordered so FATROP's structure detection applies):
+    z = [x~0, u~0, x~1, u~1, ..., x~(N-1), u~(N-1), x~N]
+Parameters p = [x_hat (n), x_bar (n), u_bar (m), 1/gamma_f (1)].
+
+Constraints, in this order for tau = 0..N-1 (FATROP needs every stage to start with its
+gap-closing equality), then the terminal row:
+    dyn[tau]    x~(tau+1) - f(x~tau, u~tau) = 0           opt:NMPC_system (f: RnnModel, w = 0)
+    init        (x_hat - x~0)' (P_c/gamma_c) (x_hat - x~0) <= 1   opt:NMPC_init   (tau = 0 only)
+    out[tau]    y_min_t <= C x~tau <= y_max_t              opt:NMPC_outputcstr
+    loc[tau]    |At_i x~tau + Bt_i u~tau| <= min(v_bar_c,i, v_bar_o,i), finite rows only
+                                                          opt:NMPC_localcstr_control / _observer
+    terminal    (x~N - x_bar)' P_f (x~N - x_bar) / gamma_f <= 1   opt:NMPC_terminal
+and simple bounds u_min_t <= u~tau <= u_max_t (opt:NMPC_input). Cost J of opt:NMPC:
+    sum_tau ||x~tau - x_bar||^2_Lambda_x + ||u~tau - u_bar||^2_Lambda_u + ||x~N - x_bar||^2_P_f.
+The dynamics use ``RnnModel.casadi_step()`` (SX) and, in numpy, ``RnnModel.step``: one model
+definition. Each inequality is backed off by ``backoff`` (absolute on linear rows, relative on
+the two ellipsoids) so that the solver's tolerance never turns into a violation of the true
+constraints; :meth:`Fhocp.violation` measures a candidate against the TRUE (un-backed-off)
+constraints. Deviation from the printed problem: none besides the backoff (a restriction).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from fmu_controller.runtime.data import ControllerData
+from fmu_controller.runtime.setpoint import Target
+
+
+@dataclass(frozen=True)
+class Row:
+    name: str
+    start: int
+    size: int
+    equality: bool
+
+
+class Fhocp:
+    """opt:NMPC for one ControllerData and horizon N (see module docstring)."""
+
+    def __init__(self, data: ControllerData, N: int, backoff: float = 1e-6) -> None:
+        if int(N) < 1:
+            from fmu_controller.errors import InputError
+            raise InputError(f"horizon: must be >= 1, got {N}")
+        self.data, self.N, self.backoff = data, int(N), float(backoff)
+        mdl = data.model
+        self.n, self.m, self.p_out = mdl.n, mdl.m, mdl.p
+        self.loc_idx = np.flatnonzero(np.isfinite(data.v_bar_nominal))
+        self.nz = self.N * (self.n + self.m) + self.n
+        self.np_ = 2 * self.n + self.m + 1
+        self._build()
+
+    # layout ---------------------------------------------------------------------------------
+    def x_slice(self, k: int) -> slice:
+        s = k * (self.n + self.m)
+        return slice(s, s + self.n)
+
+    def u_slice(self, k: int) -> slice:
+        s = k * (self.n + self.m) + self.n
+        return slice(s, s + self.m)
+
+    def pack(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
+        z = np.empty(self.nz)
+        for k in range(self.N):
+            z[self.x_slice(k)], z[self.u_slice(k)] = xs[k], us[k]
+        z[self.x_slice(self.N)] = xs[self.N]
+        return z
+
+    def unpack(self, z) -> tuple[np.ndarray, np.ndarray]:
+        z = np.asarray(z, float).ravel()
+        xs = np.array([z[self.x_slice(k)] for k in range(self.N + 1)])
+        us = np.array([z[self.u_slice(k)] for k in range(self.N)])
+        return xs, us
+
+    def params(self, x_hat, target: Target) -> np.ndarray:
+        inv = 0.0 if math.isinf(target.gamma_f) else 1.0 / target.gamma_f
+        return np.concatenate([np.asarray(x_hat, float).ravel(), target.x_bar, target.u_bar, [inv]])
+
+    # one constraint definition, evaluated with casadi (SX) or numpy ---------------------------
+    def _constraints(self, z, p, step, xp) -> list:
+        d, n, m, N = self.data, self.n, self.m, self.N
+        x_hat, x_bar, inv_gf = p[0:n], p[n:2 * n], p[2 * n + m]
+        cast = ca.DM if xp is ca else np.asarray
+        At, Bt, C = cast(d.model.At[self.loc_idx]), cast(d.model.Bt[self.loc_idx]), cast(d.model.C)
+        parts = []
+        for k in range(N):
+            xk, uk, xk1 = z[self.x_slice(k)], z[self.u_slice(k)], z[self.x_slice(k + 1)]
+            parts.append(xk1 - step(xk, uk))
+            if k == 0:
+                e = x_hat - xk
+                parts.append(_quad(e, d.P_c_scaled, xp))
+            parts.append(C @ xk)
+            if self.loc_idx.size:
+                parts.append(At @ xk + Bt @ uk)
+        dN = z[self.x_slice(N)] - x_bar
+        parts.append(_quad(dN, d.P_f, xp) * inv_gf)
+        return parts
+
+    def _cost(self, z, p, xp):
+        d, n, m, N = self.data, self.n, self.m, self.N
+        x_bar, u_bar = p[n:2 * n], p[2 * n:2 * n + m]
+        J = 0
+        for k in range(N):
+            J = J + _quad(z[self.x_slice(k)] - x_bar, d.Lambda_x, xp) + _quad(z[self.u_slice(k)] - u_bar, d.Lambda_u, xp)
+        return J + _quad(z[self.x_slice(N)] - x_bar, d.P_f, xp)
+
+    def _build(self) -> None:
+        d, n, m, N, b = self.data, self.n, self.m, self.N, self.backoff
+        z, p = ca.SX.sym("z", self.nz), ca.SX.sym("p", self.np_)
+        f = d.model.casadi_step()
+        w0 = ca.SX.zeros(d.model.d, 1)
+        g = ca.vertcat(*self._constraints(z, p, lambda x, u: f(x, u, w0)[0], ca))
+        J = self._cost(z, p, ca)
+        self.nlp = {"x": z, "p": p, "f": J, "g": g}
+        self.g_function = ca.Function("fhocp_g", [z, p], [g], ["z", "p"], ["g"])
+        self.cost_function = ca.Function("fhocp_J", [z, p], [J], ["z", "p"], ["J"])
+        # rows and bounds
+        rows, lo, hi, lo_t, hi_t = [], [], [], [], []
+        vb = d.v_bar_nominal[self.loc_idx]
+
+        def add(name, size, l_true, h_true, l_b, h_b, eq=False):
+            rows.append(Row(name, len(lo), size, eq))
+            lo.extend(l_b), hi.extend(h_b), lo_t.extend(l_true), hi_t.extend(h_true)
+
+        for k in range(N):
+            add(f"dyn[{k}]", n, [0.0] * n, [0.0] * n, [0.0] * n, [0.0] * n, True)
+            if k == 0:
+                add("init", 1, [-np.inf], [1.0], [-np.inf], [1.0 - b])
+            add(f"out[{k}]", self.p_out, d.y_min_t, d.y_max_t, d.y_min_t + b, d.y_max_t - b)
+            if self.loc_idx.size:
+                add(f"loc[{k}]", vb.size, -vb, vb, -vb + b, vb - b)
+        add("terminal", 1, [-np.inf], [1.0], [-np.inf], [1.0 - b])
+        self.rows = tuple(rows)
+        self.lbg, self.ubg = np.array(lo, float), np.array(hi, float)
+        self.lbg_true, self.ubg_true = np.array(lo_t, float), np.array(hi_t, float)
+        self.equality = [r.equality for r in rows for _ in range(r.size)]
+        lbx, ubx = np.full(self.nz, -np.inf), np.full(self.nz, np.inf)
+        lbx_t, ubx_t = lbx.copy(), ubx.copy()
+        for k in range(N):
+            s = self.u_slice(k)
+            lbx[s], ubx[s] = d.u_min_t + b, d.u_max_t - b
+            lbx_t[s], ubx_t[s] = d.u_min_t, d.u_max_t
+        self.lbx, self.ubx, self.lbx_true, self.ubx_true = lbx, ubx, lbx_t, ubx_t
+
+    # numpy evaluation -------------------------------------------------------------------------
+    def g_numpy(self, z, p) -> np.ndarray:
+        mdl = self.data.model
+        parts = self._constraints(np.asarray(z, float), np.asarray(p, float), lambda x, u: mdl.step(x, u), np)
+        return np.concatenate([np.atleast_1d(np.asarray(q, float)) for q in parts])
+
+    def cost_numpy(self, z, p) -> float:
+        return float(self._cost(np.asarray(z, float), np.asarray(p, float), np))
+
+    def violation(self, z, p) -> tuple[float, str]:
+        """Largest violation of the TRUE constraints of opt:NMPC at z (0 if feasible), and where.
+        Ellipsoid rows are measured relative to their bound 1, linear rows absolutely."""
+        g = self.g_numpy(z, p)
+        worst, where = 0.0, ""
+        for r in self.rows:
+            s = slice(r.start, r.start + r.size)
+            v = np.maximum(g[s] - self.ubg_true[s], self.lbg_true[s] - g[s])
+            if v.size and float(v.max()) > worst:
+                worst, where = float(v.max()), r.name
+        z = np.asarray(z, float)
+        vx = np.maximum(z - self.ubx_true, self.lbx_true - z)
+        if float(vx.max()) > worst:
+            worst, where = float(vx.max()), "input_bounds"
+        return worst, where
+
+
+def _quad(e, M, xp):
+    """e' M e for a numpy or casadi vector e."""
+    if xp is np:
+        return float(e @ M @ e)
+    return ca.bilin(ca.DM(M), e, e)

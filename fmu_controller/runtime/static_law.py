@@ -1,0 +1,70 @@
+"""Static output-feedback law eq:control_law_tracking with its certificate status per setpoint.
+
+    u(k) = u_bar + K (x_hat(k) - x_bar)
+
+(x_bar, u_bar) comes from :class:`fmu_controller.runtime.setpoint.SetpointResolver`. The law
+is certified at y_bar when y_bar lies in ``data.static_y_certified`` (prop:dISS, Steps 5-6,
+with the Section 6 constraint LMIs); its guarantees also need x_hat(k) - x_bar in
+E(P_c/gamma_c) (th:closed_loop_K_as_gain), reported as ``in_region``. The emitted input is
+clipped to the actuator box U (not part of the paper's law; the clip is flagged, and never
+acts while the certificate's conditions hold because then u is in U by construction).
+An inadmissible or non-finite setpoint keeps the last accepted one (status, no exception).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fmu_controller.runtime.data import ControllerData, in_ellipsoid
+from fmu_controller.runtime.setpoint import SetpointResolver, Target
+
+#: inputs beyond the box by more than this are reported as clipped
+CLIP_TOL = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class StaticResult:
+    u: np.ndarray              # normalised, applied (clipped to U)
+    u_unclipped: np.ndarray
+    certified: bool            # static certificate holds at the current setpoint
+    in_region: bool            # x_hat - x_bar in E(P_c/gamma_c)
+    clipped: bool
+
+
+class StaticLaw:
+    def __init__(self, data: ControllerData, resolver: SetpointResolver | None = None) -> None:
+        self.data = data
+        self.resolver = resolver or SetpointResolver(data)
+        self.target: Target | None = None
+        self.setpoint_status = "none"
+        self.setpoint_message = ""
+
+    def set_setpoint(self, y_bar) -> bool:
+        """Accept y_bar (normalised) if an equilibrium exists with u_bar in U~ (the static law
+        does not need the NMPC's terminal set); returns False and keeps the last target if not."""
+        chk = self.resolver.check(y_bar)
+        if chk.target is None:
+            self.setpoint_status, self.setpoint_message = "setpoint_rejected", chk.reason
+            return False
+        self.target = chk.target
+        self.setpoint_status = "certified" if chk.target.static_certified else "uncertified"
+        self.setpoint_message = "" if chk.target.static_certified else "static certificate does not cover y_bar"
+        return True
+
+    def control(self, x_hat) -> StaticResult | None:
+        """eq:control_law_tracking at x_hat (normalised); None before any accepted setpoint."""
+        t = self.target
+        if t is None:
+            return None
+        x_hat = np.asarray(x_hat, float).reshape(-1)
+        u = t.u_bar + self.data.K @ (x_hat - t.x_bar)
+        uc = np.clip(u, self.data.u_min, self.data.u_max)
+        return StaticResult(u=uc, u_unclipped=u, certified=t.static_certified,
+                            in_region=in_ellipsoid(x_hat - t.x_bar, self.data.P_c, self.data.gamma_c),
+                            clipped=bool(np.max(np.abs(uc - u)) > CLIP_TOL))
+
+    @staticmethod
+    def aux_law(data: ControllerData, target: Target, x_nominal: np.ndarray) -> np.ndarray:
+        """eq:control_law_aux: u~ = u_bar + K (x~ - x_bar) (same formula on nominal states)."""
+        return target.u_bar + data.K @ (np.asarray(x_nominal, float) - target.x_bar)
