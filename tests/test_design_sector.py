@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fmu_controller.design.exceptions import DesignInputError
-from fmu_controller.design.sector import (AlgebraicSigmoid, CallableSigmoid, TanhSigmoid,
+from fmu_controller.design.sector import (closed_form_v_bar, AlgebraicSigmoid, CallableSigmoid, TanhSigmoid,
                                           check_sigmoid_assumption, dq_of, h_for_radius,
                                           v_bar, v_bar_numeric)
 
@@ -26,7 +26,7 @@ def test_global_sector_is_infinite():
 @pytest.mark.parametrize("h", [1.001, 1.05, 1.5, 2.0, 4.0, 10.0, 100.0, 1e4])
 def test_numeric_agrees_with_closed_form(h):
     for sig in (TANH, ALG):
-        assert v_bar_numeric(h, sig) == pytest.approx(sig.v_bar_closed_form(h), abs=1e-8)
+        assert v_bar_numeric(h, sig) == pytest.approx(closed_form_v_bar(sig, h), abs=1e-8)
 
 
 def test_numeric_for_opaque_sigmoid_and_sector_holds():
@@ -35,7 +35,7 @@ def test_numeric_for_opaque_sigmoid_and_sector_holds():
     check_sigmoid_assumption(sig)
     for h in (1.3, 2.0, 5.0):
         vb = v_bar(h, sig)
-        assert vb == pytest.approx(ALG.v_bar_closed_form(h), abs=1e-8)
+        assert vb == pytest.approx(closed_form_v_bar(ALG, h), abs=1e-8)
         # q' <= 1/h inside, > 1/h just outside: the radius is the largest one
         grid = np.linspace(-vb, vb, 2001)
         assert np.max(dq_of(sig, grid)) <= 1 / h + 1e-12
@@ -53,7 +53,7 @@ def test_asymmetric_sigmoid_takes_smaller_side():
     df = lambda v: np.where(v >= 0, 1 - np.tanh(v) ** 2, (1 + v * v) ** -1.5)
     sig = CallableSigmoid(f, df, "mixed")
     h = 3.0
-    assert v_bar(h, sig) == pytest.approx(min(TANH.v_bar_closed_form(h), ALG.v_bar_closed_form(h)), abs=1e-8)
+    assert v_bar(h, sig) == pytest.approx(min(closed_form_v_bar(TANH, h), closed_form_v_bar(ALG, h)), abs=1e-8)
 
 
 def test_h_for_radius_inverts_v_bar():

@@ -21,8 +21,8 @@ EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_RUNTIME = 0, 1, 2, 3
 COMMANDS: dict[str, str | None] = {
     "data": "fmu_controller.cli.data_cmd",
     "identify": "fmu_controller.cli.identify_cmd",
-    "design": None,
-    "certify": None,
+    "design": "fmu_controller.cli.design_cmd",
+    "certify": "fmu_controller.cli.certify_cmd",
     "build": "fmu_controller.cli.build_cmd",
     "run": None,
     "roa": None,
@@ -31,8 +31,6 @@ COMMANDS: dict[str, str | None] = {
 
 _PLANNED_HELP = {
     "identify": "train the RNN model on data (not available yet)",
-    "design": "LMI design of observer, gain, tubes, terminal set (not available yet)",
-    "certify": "re-verify every certificate of a design (not available yet)",
     "run": "co-simulate a scenario file (not available yet)",
     "roa": "region-of-attraction analysis, the paper's Fig. 2 (not available yet)",
     "bench": "NMPC and design timings (not available yet)",

@@ -119,8 +119,36 @@ def observer_lmis(m: LureModel, sets: DisturbanceSets, o: ObserverDesign) -> lis
 # ---------------------------------------------------------------------------------------
 # tube / gain (prop:dISS_control, lem:MPC_locality_cstr)
 
-def tube_disturbance(m: LureModel, sets: DisturbanceSets, o: ObserverDesign):
-    """D_c, Dt_c and Q_{c,w_c} = diag(Q_eta0, P_o/gamma_o)/2 for w_c = [eta; e]."""
+COUPLINGS = ("sequential", "innovation")
+
+
+def innovation_bound(m: LureModel, sets: DisturbanceSets, o: ObserverDesign) -> np.ndarray:
+    """nu_bar_r = max |C_r e + eta_r| over e in E(P_o/gamma_o), eta in E(Q_eta0) (exact sum of
+    the two supports)."""
+    Po = o.P / o.gamma
+    I = np.eye(m.p)
+    return np.array([support(Po, m.C[r]) + support(sets.Q_eta0, I[r]) for r in range(m.p)])
+
+
+def tube_disturbance(m: LureModel, sets: DisturbanceSets, o: ObserverDesign, coupling: str = "sequential"):
+    """D_c, Dt_c and Q_{c,w_c} of the tube error e~ = x_hat - x~.
+
+    sequential (the paper): w_c = [eta; e], D_c = [L, LC], Dt_c = [Lt, Lt C],
+        Q_{c,w_c} = diag(Q_eta0, P_o/gamma_o)/2.
+    innovation (ours): the observer enters the tube ONLY through the innovation
+        nu = C e + eta (x_hat+ = f(x_hat, u) + L nu, v_hat = ... + Lt nu), so w_c = nu,
+        D_c = L, Dt_c = Lt, and nu lies in the box |nu_r| <= nu_bar_r (innovation_bound),
+        hence in E(Q_nu), Q_nu = diag(nu_bar^-2)/p (exact for p = 1). The supply
+        nu' Q_nu nu <= 1 on that set, which is all lem:RPI_set needs. It is never more
+        conservative than the sequential supply: for p = 1, given nu, the smallest
+        sequential supply over C e + eta = nu is nu^2 / (2 (c_e^2 + c_eta^2)) <=
+        nu^2 / (c_e + c_eta)^2 (up to a factor 2 when c_e = c_eta).
+    """
+    if coupling == "innovation":
+        nb = innovation_bound(m, sets, o)
+        return o.L.copy(), o.Lt.copy(), np.diag(nb ** -2.0) / m.p
+    if coupling != "sequential":
+        raise ValueError(f"unknown coupling {coupling!r}; known: {COUPLINGS}")
     Dc = np.hstack([o.L, o.L @ m.C])
     Dtc = np.hstack([o.Lt, o.Lt @ m.C])
     p, n = m.p, m.n
@@ -160,7 +188,7 @@ def tube_budgets(m: LureModel, sets: DisturbanceSets, o: ObserverDesign, v_bar_c
 
 
 def tube_lmis(m: LureModel, sets: DisturbanceSets, o: ObserverDesign, t: TubeDesign) -> list[NamedMatrix]:
-    Dc, Dtc, Qwc = tube_disturbance(m, sets, o)
+    Dc, Dtc, Qwc = tube_disturbance(m, sets, o, t.coupling)
     out: list[NamedMatrix] = [
         ("tube.dissipation", tube_dissipation_matrix(m, Dc, Dtc, Qwc, t.K, t.P, t.gamma, t.h, t.s)),
         ("tube.P_pos", t.P), ("tube.S_pos", np.diag(t.s)), ("tube.H_geq_I", np.diag(t.h - 1.0))]

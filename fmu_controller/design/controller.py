@@ -70,8 +70,11 @@ def _solve_point(m, sets, o, ms, sc, h, gamma, settings, sdp_log):
     loc_c, loc_o = cert.local_indices(h), cert.local_indices(o.h)
     if any(bc[i] <= 0 for i in loc_c) or any(bo[i] <= 0 for i in loc_o):
         return None
-    Dc, Dtc, Qwc = cert.tube_disturbance(m, sets, o)
-    Twc = np.block([[sc.Te, np.zeros((m.p, n))], [np.zeros((n, m.p)), sc.Tx]])
+    Dc, Dtc, Qwc = cert.tube_disturbance(m, sets, o, settings.coupling)
+    if settings.coupling == "innovation":  # w_c = nu scaled to the unit ball
+        Twc = np.diag(np.diag(Qwc) ** -0.5)
+    else:
+        Twc = np.block([[sc.Te, np.zeros((m.p, n))], [np.zeros((n, m.p)), sc.Tx]])
     Txi = np.linalg.inv(sc.Tx)
     Dc_s, Dtc_s, Qwc_s = Txi @ Dc @ Twc, Dtc @ Twc, Twc.T @ Qwc @ Twc
     Qwc_s = 0.5 * (Qwc_s + Qwc_s.T)
@@ -116,7 +119,7 @@ def _solve_point(m, sets, o, ms, sc, h, gamma, settings, sdp_log):
         Qv = 0.5 * (Qv + Qv.T)
         Pv = np.linalg.inv(Qv)
         des = TubeDesign(K=sc.K_back(Zv @ Pv), P=sc.P_back(Pv), gamma=gamma, h=h, s=1.0 / uv, v_bar=vb,
-                         objective=settings.objective)
+                         coupling=settings.coupling, objective=settings.objective)
         holder["design"] = des
         return cert.certify_tube(m, sets, o, des)
 
@@ -133,7 +136,7 @@ def design_tube(model: LureModel, sets: DisturbanceSets, observer: ObserverDesig
     settings = settings or TubeSettings()
     sets.check_against(model)
     check_stabilisable(model)
-    sc = Scaling.normalising(model, sets) if settings.sdp.scale else Scaling.identity(model)
+    sc = Scaling.normalising(model, sets, settings.sdp.state_scale) if settings.sdp.scale else Scaling.identity(model)
     ms = sc.model(model)
     sdp_log = SdpLog()
     srch = settings.search
@@ -170,7 +173,7 @@ def design_tube(model: LureModel, sets: DisturbanceSets, observer: ObserverDesig
         raise DesignInfeasible("tube (Step 1f)", "tube.dissipation/locality", last_h, last_g, sdp_log.count)
     des, rep, status = best.result
     out = TubeDesign(K=des.K, P=des.P, gamma=des.gamma, h=des.h, s=des.s, v_bar=des.v_bar,
-                     objective=settings.objective, objective_value=best.objective, sdp_count=sdp_log.count,
+                     coupling=des.coupling, objective=settings.objective, objective_value=best.objective, sdp_count=sdp_log.count,
                      seconds=seconds, status=status, certificates=tuple(rep.certificates),
                      search_log=tuple(r.to_dict() for r in sdp_log.records))
     w = tube_widths(model, observer, out)

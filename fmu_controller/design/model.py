@@ -24,12 +24,9 @@ import scipy.linalg as sla
 
 from fmu_controller.design.exceptions import (DesignInputError, NotDetectableError,
                                               NotStabilisableError)
-from fmu_controller.design.sector import TanhSigmoid
+from fmu_controller.design.sector import get_sigmoid
+from fmu_controller.rnn.diagnostics import PBH_TOL, _pbh
 
-#: an eigenvalue with |lambda| >= 1 - this is treated as not asymptotically stable (PBH)
-PBH_UNIT_TOL = 1e-9
-#: relative rank tolerance of the PBH test
-PBH_RANK_TOL = 1e-9
 
 
 def _mat(x: Any, name: str) -> np.ndarray:
@@ -56,7 +53,7 @@ class LureModel:
     At: np.ndarray
     Bt: np.ndarray
     Dt: np.ndarray
-    sigmoid: Any = field(default_factory=TanhSigmoid)
+    sigmoid: Any = field(default_factory=lambda: get_sigmoid("tanh"))
 
     def __post_init__(self):
         for name in ("A", "B", "C", "D", "B_q", "At", "Bt", "Dt"):
@@ -103,7 +100,7 @@ def lure_from_rnn(A_x, B_u, B_s, At, Bt, C, D_w=None, Dt=None, sigmoid=None) -> 
     D_w = np.zeros((n, 1)) if D_w is None else np.asarray(D_w, float).reshape(n, -1)
     Dt = np.zeros((nu, D_w.shape[1])) if Dt is None else np.asarray(Dt, float).reshape(nu, -1)
     return LureModel(A=A_x + B_s @ At, B=B_u + B_s @ Bt, C=C, D=D_w + B_s @ Dt, B_q=-B_s,
-                     At=At, Bt=Bt, Dt=Dt, sigmoid=sigmoid or TanhSigmoid())
+                     At=At, Bt=Bt, Dt=Dt, sigmoid=sigmoid or get_sigmoid("tanh"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,36 +138,28 @@ class DisturbanceSets:
 # ---------------------------------------------------------------------------------------
 # structural conditions (PBH tests)
 
-def _unstable_modes_lacking(A: np.ndarray, M: np.ndarray, left: bool) -> list[complex]:
-    n = A.shape[0]
-    bad = []
-    for lam in np.linalg.eigvals(A):
-        if abs(lam) < 1.0 - PBH_UNIT_TOL:
-            continue
-        block = (np.hstack([A - lam * np.eye(n), M]) if left
-                 else np.vstack([A - lam * np.eye(n), M]))
-        s = np.linalg.svd(block, compute_uv=False)  # n singular values either way
-        if s[-1] <= PBH_RANK_TOL * max(1.0, s[0]):
-            bad.append(complex(lam))
-    return bad
+def _unstable_eigs(A: np.ndarray) -> list[str]:
+    return [f"{complex(z):.4g}" for z in np.linalg.eigvals(A) if abs(z) >= 1.0]
 
 
 def check_detectable(model: LureModel) -> None:
-    """lem:NScond_obs: (A, C) detectable, else NotDetectableError naming the modes."""
-    bad = _unstable_modes_lacking(model.A, model.C, left=False)
-    if bad:
+    """lem:NScond_obs: (A, C) detectable, else NotDetectableError (PBH test of
+    :func:`fmu_controller.rnn.diagnostics.pbh`, the one implementation shared with the model
+    diagnostics)."""
+    ok, margin = _pbh(model.A.T, model.C.T, True)
+    if not ok:
         raise NotDetectableError(
-            "model refused before any SDP: (A, C) is not detectable (lem:NScond_obs); "
-            f"unobservable modes with |lambda| >= 1: {[f'{z:.4g}' for z in bad]}")
+            "model refused before any SDP: (A, C) is not detectable (lem:NScond_obs); PBH margin "
+            f"{margin:.3g} <= {PBH_TOL:g} at the eigenvalues with |lambda| >= 1: {_unstable_eigs(model.A)}")
 
 
 def check_stabilisable(model: LureModel) -> None:
-    """lem:NScond: (A, B) stabilisable, else NotStabilisableError naming the modes."""
-    bad = _unstable_modes_lacking(model.A, model.B, left=True)
-    if bad:
+    """lem:NScond: (A, B) stabilisable, else NotStabilisableError (shared PBH test)."""
+    ok, margin = _pbh(model.A, model.B, True)
+    if not ok:
         raise NotStabilisableError(
-            "model refused before any SDP: (A, B) is not stabilisable (lem:NScond); "
-            f"uncontrollable modes with |lambda| >= 1: {[f'{z:.4g}' for z in bad]}")
+            "model refused before any SDP: (A, B) is not stabilisable (lem:NScond); PBH margin "
+            f"{margin:.3g} <= {PBH_TOL:g} at the eigenvalues with |lambda| >= 1: {_unstable_eigs(model.A)}")
 
 
 # ---------------------------------------------------------------------------------------

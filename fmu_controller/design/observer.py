@@ -149,13 +149,16 @@ def _evaluate(m, sets, ms, ss, sc, h, gamma, settings, sdp_log):
     return best
 
 
-def design_observer(model: LureModel, sets: DisturbanceSets, settings: ObserverSettings | None = None) -> ObserverDesign:
+def design_observer(model: LureModel, sets: DisturbanceSets, settings: ObserverSettings | None = None,
+                    candidates: list | None = None) -> ObserverDesign:
     """Steps 1-4 of Section 4 (with Algorithm 1 or the grid search); raises
-    NotDetectableError before any SDP and DesignInfeasible naming the last (H, gamma)."""
+    NotDetectableError before any SDP and DesignInfeasible naming the last (H, gamma).
+    ``candidates`` (optional, grid search) receives every certified ObserverDesign found at the
+    accepted H (used by the coordinated observer/controller design)."""
     settings = settings or ObserverSettings()
     sets.check_against(model)
     check_detectable(model)
-    sc = Scaling.normalising(model, sets) if settings.sdp.scale else Scaling.identity(model)
+    sc = Scaling.normalising(model, sets, settings.sdp.state_scale) if settings.sdp.scale else Scaling.identity(model)
     ms, ss = sc.model(model), sc.sets(sets)
     sdp_log = SdpLog()
     t0 = time.perf_counter()
@@ -185,8 +188,11 @@ def design_observer(model: LureModel, sets: DisturbanceSets, settings: ObserverS
                 last_g = g
                 return _evaluate(model, sets, ms, ss, sc, h, g, settings, sdp_log)
 
-            best = search_gamma(ev, srch, budget)
+            coll: list = []
+            best = search_gamma(ev, srch, budget, coll)
             if best is not None:
+                if candidates is not None:
+                    candidates.extend(c.result[0] for c in sorted(coll, key=lambda c: c.objective))
                 break
     seconds = time.perf_counter() - t0
     if best is None:

@@ -137,6 +137,7 @@ class TubeDesign(_Serial):
     h: np.ndarray
     s: np.ndarray
     v_bar: np.ndarray
+    coupling: str = "sequential"
     objective: str = ""
     objective_value: float = float("nan")
     sdp_count: int = 0

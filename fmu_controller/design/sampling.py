@@ -7,7 +7,8 @@ observer.one_step   pairs (x, x_hat): e in E(P_o/gamma_o), w in E(Q_w0), eta in 
                     e+ in E(P_o/gamma_o) (lem:RPI_set).
 tube.one_step       pairs (x_hat, x~): e~ in E(P_c/gamma_c), w_c = [eta; e], nominal v~ in
                     V_c(H_c) cap V_o(H_o); checks locality of (v_hat, v~) and of the plant/observer
-                    pair, the incremental decrease eq:dissipation_form_function and
+                    pair, the incremental decrease eq:dissipation_form_function (supply of the
+                    design's coupling: sequential [eta; e] or innovation nu = C e + eta) and
                     e~+ in E(P_c/gamma_c).
 closed_loop         forward invariance along trajectories: RNN plant + observer +
                     u = u_bar + K (x_hat - x_bar) at an equilibrium (x_bar, u_bar), starting on the
@@ -114,7 +115,11 @@ def tube_one_step(m: LureModel, sets: DisturbanceSets, o: ObserverDesign, t: Tub
     etp = AK @ et + o.L @ inj + m.B_q @ (m.q(vh) - m.q(vn))
     Vp = np.einsum("ik,ij,jk->k", etp, t.P, etp)
     V = np.einsum("ik,ij,jk->k", et, t.P, et)
-    wq = 0.5 * (np.einsum("ik,ij,jk->k", eta, sets.Q_eta0, eta) + np.einsum("ik,ij,jk->k", e, o.shape_matrix, e))
+    if t.coupling == "innovation":
+        _, _, Qnu = cert.tube_disturbance(m, sets, o, "innovation")
+        wq = np.einsum("ik,ij,jk->k", inj, Qnu, inj)
+    else:
+        wq = 0.5 * (np.einsum("ik,ij,jk->k", eta, sets.Q_eta0, eta) + np.einsum("ik,ij,jk->k", e, o.shape_matrix, e))
     return [_inside(vh, t.v_bar, "tube.locality_v_hat_Hc"), _inside(vn, t.v_bar, "tube.locality_v_nominal_Hc"),
             _inside(vh, o.v_bar, "tube.locality_v_hat_Ho"), _inside(vplant, o.v_bar, "tube.locality_v_plant_Ho"),
             _check("tube.dissipation", Vp - V, -V / t.gamma + wq, t.gamma),

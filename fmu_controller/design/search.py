@@ -59,8 +59,9 @@ class Candidate:
 
 
 def search_gamma(evaluate: Callable[[float], Candidate | None], s: SearchSettings,
-                 budget: Callable[[], bool]) -> Candidate | None:
-    """Grid + golden-section refinement; ``budget()`` is False when the SDP budget is spent."""
+                 budget: Callable[[], bool], collect: list | None = None) -> Candidate | None:
+    """Grid + golden-section refinement; ``budget()`` is False when the SDP budget is spent.
+    ``collect`` (optional) receives every certified candidate evaluated."""
     grid = np.geomspace(s.gamma_min, s.gamma_max, s.gamma_points)
     found: dict[float, Candidate | None] = {}
 
@@ -88,5 +89,7 @@ def search_gamma(evaluate: Callable[[float], Candidate | None], s: SearchSetting
             a, c1, f1 = c1, c2, f2
             c2 = a + GOLDEN * (b - a)
             f2 = f(math.exp(c2))
-    best = min((c for c in found.values() if c is not None), key=lambda c: c.objective)
-    return best
+    good = [c for c in found.values() if c is not None]
+    if collect is not None:
+        collect.extend(good)
+    return min(good, key=lambda c: c.objective)

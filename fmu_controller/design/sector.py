@@ -19,7 +19,9 @@ q' = 1 - (1+v^2)^-3/2 -> v_bar = sqrt((1 - 1/h)^(-2/3) - 1). ``h = 1`` means glo
 (v_bar = +inf), as in the lemma. If q' never reaches 1/h (a sigmoid whose slope does not
 vanish) the radius is +inf as well.
 
-This module is numpy/scipy only (the runtime may import it).
+The sigmoid objects are those of :mod:`fmu_controller.rnn.sigmoid` (one definition for the
+model, its CasADi evaluation and the design); the closed forms live here in
+:data:`CLOSED_FORMS`, keyed by the sigmoid's name. numpy/scipy only (no cvxpy).
 """
 from __future__ import annotations
 
@@ -31,6 +33,9 @@ import numpy as np
 from scipy.optimize import brentq
 
 from fmu_controller.design.exceptions import DesignInputError
+from fmu_controller.errors import InputError
+from fmu_controller.rnn.sigmoid import Algebraic, Sigmoid, Tanh
+from fmu_controller.rnn.sigmoid import get_sigmoid as _rnn_get_sigmoid
 
 #: v_bar is returned as +inf when h is within this distance of 1
 H_GLOBAL_TOL = 1e-12
@@ -40,57 +45,32 @@ V_SEARCH_MAX = 1e6
 ROOT_XTOL = 1e-14
 
 
-class DesignSigmoid:
-    """Scalar sigmoid, element-wise. Duck-type compatible with any object offering
-    ``value(v)`` and ``derivative(v)`` on numpy arrays (an optional ``xp`` argument is
-    accepted so RNN-side classes with ``value(v, xp=np)`` fit as they are)."""
+#: closed forms of opt:locality_constraints, keyed by the rnn sigmoid's ``name``
+#: (tanh: q' = tanh^2; algebraic: q' = 1 - (1+v^2)^-3/2)
+CLOSED_FORMS: dict[str, Callable[[float], float]] = {
+    "tanh": lambda h: math.atanh(h ** -0.5),
+    "algebraic": lambda h: math.sqrt((1.0 - 1.0 / h) ** (-2.0 / 3.0) - 1.0),
+}
 
-    name = "abstract"
+#: the design uses the sigmoid objects of the model package (one definition serves the RNN,
+#: its CasADi evaluation and the design); these aliases keep the design's historical names
+DesignSigmoid = Sigmoid
+TanhSigmoid = Tanh
+AlgebraicSigmoid = Algebraic
 
-    def value(self, v: Any, xp: Any = np) -> Any:  # pragma: no cover - interface
-        raise NotImplementedError
 
-    def derivative(self, v: Any, xp: Any = np) -> Any:  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def v_bar_closed_form(self, h: float) -> float | None:
-        """Closed form of opt:locality_constraints if known, else None."""
+def closed_form_v_bar(sigmoid: Any, h: float) -> float | None:
+    """Closed form of opt:locality_constraints for a registered sigmoid, else None (numeric)."""
+    if isinstance(sigmoid, CallableSigmoid):
         return None
-
-
-class TanhSigmoid(DesignSigmoid):
-    name = "tanh"
-
-    def value(self, v, xp=np):
-        return xp.tanh(v)
-
-    def derivative(self, v, xp=np):
-        t = xp.tanh(v)
-        return 1 - t * t
-
-    def v_bar_closed_form(self, h):
-        return math.atanh(h ** -0.5)
-
-
-class AlgebraicSigmoid(DesignSigmoid):
-    """sigma(v) = v / sqrt(1 + v^2): sigma(0)=0, sigma'(0)=1, sigma' = (1+v^2)^-3/2 in (0,1],
-    bounded in (-1, 1), single inflection at 0 -> meets ass:sigmoid_function unscaled."""
-
-    name = "algebraic"
-
-    def value(self, v, xp=np):
-        return v / xp.sqrt(1 + v * v)
-
-    def derivative(self, v, xp=np):
-        return (1 + v * v) ** -1.5
-
-    def v_bar_closed_form(self, h):
-        return math.sqrt((1.0 - 1.0 / h) ** (-2.0 / 3.0) - 1.0)
+    f = CLOSED_FORMS.get(getattr(sigmoid, "name", ""))
+    return None if f is None else float(f(h))
 
 
 @dataclass(frozen=True)
-class CallableSigmoid(DesignSigmoid):
-    """A sigmoid given by two numpy callables (for user-supplied activations)."""
+class CallableSigmoid(Sigmoid):
+    """A sigmoid given by two numpy callables (for user-supplied activations); only the
+    numeric path of opt:locality_constraints applies."""
 
     fun: Callable[[np.ndarray], np.ndarray]
     dfun: Callable[[np.ndarray], np.ndarray]
@@ -107,14 +87,12 @@ class CallableSigmoid(DesignSigmoid):
         return self.dfun(v)
 
 
-_REGISTRY: dict[str, DesignSigmoid] = {"tanh": TanhSigmoid(), "algebraic": AlgebraicSigmoid()}
-
-
-def get_sigmoid(name: str) -> DesignSigmoid:
+def get_sigmoid(name: str) -> Sigmoid:
+    """The model package's registered sigmoid (DesignInputError if unknown)."""
     try:
-        return _REGISTRY[name]
-    except KeyError:
-        raise DesignInputError(f"unknown sigmoid {name!r}; known: {sorted(_REGISTRY)}") from None
+        return _rnn_get_sigmoid(name)
+    except InputError as exc:
+        raise DesignInputError(str(exc)) from None
 
 
 def q_of(sigmoid: Any, v: np.ndarray) -> np.ndarray:
@@ -177,11 +155,11 @@ def v_bar_numeric(h: float, sigmoid: Any) -> float:
 def v_bar(h: float, sigmoid: Any | None = None, *, numeric: bool = False) -> float:
     """Validity radius v_bar(h) of eq:sector_condition_h (closed form when the sigmoid has
     one, else numeric). ``h = 1`` gives +inf (global sector)."""
-    sigmoid = TanhSigmoid() if sigmoid is None else sigmoid
+    sigmoid = get_sigmoid("tanh") if sigmoid is None else sigmoid
     h = _check_h(h)
     if h - 1.0 <= H_GLOBAL_TOL:
         return math.inf
-    closed = None if numeric else getattr(sigmoid, "v_bar_closed_form", lambda _h: None)(h)
+    closed = None if numeric else closed_form_v_bar(sigmoid, h)
     return float(closed) if closed is not None else v_bar_numeric(h, sigmoid)
 
 
@@ -192,7 +170,7 @@ def v_bar_vector(h: Sequence[float], sigmoid: Any | None = None) -> np.ndarray:
 def h_for_radius(radius: float, sigmoid: Any | None = None) -> float:
     """Inverse of v_bar: the largest h whose validity radius still covers ``radius``,
     h = 1 / max_{|v|<=radius} q'(v) (q' is monotone on each side, so the max is at +-radius)."""
-    sigmoid = TanhSigmoid() if sigmoid is None else sigmoid
+    sigmoid = get_sigmoid("tanh") if sigmoid is None else sigmoid
     if not radius > 0:
         raise DesignInputError(f"radius must be > 0, got {radius}")
     if not math.isfinite(radius):

@@ -1,6 +1,9 @@
 """Frozen settings of the design (unknown keys are errors).
 
-SdpSettings      margin eps of every synthesis LMI (M >= eps I), cond(P) bound, solver options.
+SdpSettings      margin eps of every synthesis LMI (M >= eps I), cond(P) bound, solver options;
+                 ``state_scale`` fixes Tx = alpha I of the problem scaling (None: automatic from the
+                 disturbance footprint; 1.0 suits models whose states are O(1), e.g. the pH RNN,
+                 where the automatic choice made Clarabel stop with NumericalError).
 SearchSettings   the (H, gamma) search: ``strategy = "algorithm1"`` is the paper's
                  parameters_update loop (Algorithm 1: gamma += eps_gamma up to gamma_max,
                  then H += eps_h I, gamma = 1, first feasible point wins); ``"grid"`` (default)
@@ -70,6 +73,7 @@ class SdpSettings:
     margin: float = 1e-7
     cond_max: float = 1e6
     scale: bool = True
+    state_scale: float | None = None
     max_iter: int | None = None
     verbose: bool = False
 
@@ -77,6 +81,8 @@ class SdpSettings:
         _num(self.margin, "sdp.margin", 0.0)
         _num(self.cond_max, "sdp.cond_max", 1.0, strict=True)
         _require(isinstance(self.scale, bool), "sdp.scale must be true/false")
+        if self.state_scale is not None:
+            _num(self.state_scale, "sdp.state_scale", 0.0, strict=True)
         if self.max_iter is not None:
             _num(self.max_iter, "sdp.max_iter", 1, integer=True)
 
@@ -135,6 +141,7 @@ class ObserverSettings:
 @dataclass(frozen=True)
 class TubeSettings:
     objective: str = "output"
+    coupling: str = "sequential"
     input_weight: float = 1.0
     locality_reserve: float = 0.25
     search: SearchSettings = field(default_factory=SearchSettings)
@@ -144,5 +151,7 @@ class TubeSettings:
         _require(self.objective in ("trace", "maxeig", "output"),
                  f"tube.objective must be trace|maxeig|output, got {self.objective!r}")
         _num(self.input_weight, "tube.input_weight", 0.0)
+        _require(self.coupling in ("sequential", "innovation"),
+                 f"tube.coupling must be sequential|innovation, got {self.coupling!r}")
         _num(self.locality_reserve, "tube.locality_reserve", 0.0)
         _require(self.locality_reserve < 1, "tube.locality_reserve must be < 1")

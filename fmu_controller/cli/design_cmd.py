@@ -1,0 +1,95 @@
+"""``rnnmpc design``: LMI design (observer, gain, tubes, terminal set) of an identified model,
+written as the design artefact (fmu_controller.design.artefact).
+
+--config is a TOML file with the sections of fmu_controller.design.pipeline.DesignConfig:
+[disturbance] (physical units: eta_bar pH, w_bar ml/s, w_source = "config" | "residuals"),
+[constraints], [weights] (lambda_x, lambda_u), [observer] / [tube] (objective, search =
+Algorithm 1 settings, sdp), [terminal], [coupling] (mode = coordinated | innovation |
+sequential), [margins], [setpoints], [sampled]. Unknown keys exit 2 naming the key; an
+infeasible design exits 1 naming the step, LMI family and the last (H, gamma); a
+non-detectable / non-stabilisable model is refused before any SDP (exit 1).
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import tomllib
+from pathlib import Path
+
+from fmu_controller.errors import InputError
+from fmu_controller.fileio import ensure_writable
+
+HELP = "LMI design of observer, gain, tubes and terminal set; writes the design artefact"
+log = logging.getLogger(__name__)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", required=True, help="model artefact JSON (rnnmpc identify)")
+    p.add_argument("--out", required=True, help="design artefact JSON (written atomically)")
+    p.add_argument("--config", help="design TOML (disturbances in physical units, weights, search, margins)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def load_config(path: str | None):
+    from fmu_controller.design.pipeline import DesignConfig
+    if path is None:
+        return DesignConfig(), {}
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(f"{p}: file not found") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(f"{p}: not valid TOML ({exc})") from None
+    try:
+        return DesignConfig.from_mapping(data), data
+    except InputError as exc:
+        raise InputError(f"{p}: {exc}") from None
+
+
+def run(args: argparse.Namespace) -> int:
+    from fmu_controller.design.artefact import design_document, save_design
+    from fmu_controller.design.pipeline import run_design
+    from fmu_controller.rnn.store import load_model_document
+    from fmu_controller.rnn.model import RnnModel
+
+    out = ensure_writable(args.out)
+    cfg, _ = load_config(args.config)
+    mdoc = load_model_document(args.model)
+    rnn = RnnModel.from_dict(mdoc["model"])
+    say = (lambda s: None) if args.quiet else (lambda s: sys.stderr.write(f"design: {s}\n"))
+    res = run_design(rnn, cfg, mdoc, say)
+    doc = design_document(res, mdoc["content_sha256"], Path(args.model).name, command="rnnmpc design")
+    save_design(out, doc)
+    print(summary(doc, out))
+    return 0
+
+
+def _iv(v, unit, fmt="{:.3f}"):
+    return "empty" if v is None else f"{fmt.format(v[0])}-{fmt.format(v[1])} {unit}"
+
+
+def summary(doc: dict, out) -> str:
+    tp = doc["tightening"]["physical"]
+    sp = doc["setpoints"]["physical"]
+    d = doc["disturbance"]["resolved"]
+    certs = doc["certificates"]
+    worst = min(certs, key=lambda c: c["min_eig"])
+    lines = [
+        f"design written to {out} (sha256 {doc['content_sha256'][:12]}), coupling {doc['coupling']['mode']}, "
+        f"{doc['timing']['total']:.1f} s",
+        f"disturbances: |eta| <= {d['eta_bar_physical'][0]:g} pH, |w| <= {d['w_bar_physical'][0]:.4g} ml/s "
+        f"({doc['disturbance']['spec']['w_source']})",
+        f"observer: H_o = {[round(h, 3) for h in doc['observer']['h']]}, gamma_o = {doc['observer']['gamma']:.4g}; "
+        f"tube: H_c = {[round(h, 3) for h in doc['tube']['h']]}, gamma_c = {doc['tube']['gamma']:.4g}; "
+        f"terminal H_f = {[round(h, 3) for h in doc['terminal']['h']]}",
+        f"tube half-widths: output +-{tp['y_tube_half_width'][0]:.4f} pH (observer {tp['y_observer_half_width'][0]:.4f} "
+        f"+ controller {tp['y_controller_half_width'][0]:.4f}), input +-{tp['u_tube_half_width'][0]:.4f} ml/s",
+        f"tightened output set: pH {_iv(tp['y_tightened'], '')}; tightened input set: {_iv(tp['u_tightened'], 'ml/s')}",
+        f"admissible setpoints: pH {_iv(sp['admissible'], '')}",
+        f"static law certified: pH {_iv(sp['static'], '')}",
+        f"certificates: {len(certs)} LMIs, worst {worst['name']} min eig {worst['min_eig']:.3e}; "
+        f"sampled checks: {sum(c['violations'] for c in doc['sampled_checks'])} violations",
+    ]
+    return "\n".join(lines)
