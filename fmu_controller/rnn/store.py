@@ -73,3 +73,8 @@ def load_model(path: str | Path) -> RnnModel:
 
 def default_model_path() -> Path:
     return Path(__file__).resolve().parent.parent / "artefacts" / "ph_model.json"
+
+
+def load_default_model() -> RnnModel:
+    """The committed default pH model (tests/benchmarks/make_default_model.py makes it)."""
+    return load_model(default_model_path())

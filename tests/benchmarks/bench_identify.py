@@ -8,6 +8,10 @@
 - knobs:   fit vs certifiability proxies for the knobs (centre learned / fixed /
            inflection, cascade on / off), 1 start each: test NRMSE fit, rho(A_x),
            rho(A_x + B_s At), single monotone equilibrium branch, max |v| at equilibria
+- mismatch: the committed default model against *noise-free* plant data (new seed 7,
+           3000 samples, no input/output noise): free-run fit and residual bounds that
+           contain model error only (the residuals stored in the artefact include the
+           data's measurement noise, sigma = 0.01 pH)
 Data: `rnnmpc data` defaults (8000 samples, seed 0).
 """
 from __future__ import annotations
@@ -72,6 +76,25 @@ def main() -> int:
         print("== fit vs certifiability knobs (1 start) ==")
         out["knobs"] = [run(ds, f"structure={s}, centre={c}", structure=s, centre=c)
                         for s in ("full", "cascade") for c in ("fixed", "inflection", "learned")]
+    if "mismatch" in parts:
+        from fmu_controller.rnn.diagnostics import residual_bounds
+        from fmu_controller.rnn.metrics import free_run
+        from fmu_controller.rnn.store import default_model_path, load_model
+
+        model = load_model(default_model_path())
+        d = generate(DataSettings(samples=3000, seed=7, noise_y=0.0, noise_u=0.0))
+        fr = free_run(model, d.u, d.y, 50)
+        rb = residual_bounds(model, d.u, d.y, 50)
+        out["mismatch"] = {"free_run": fr.summary(), "residuals": rb}
+        print("== default model vs noise-free plant data (seed 7, 3000 samples) ==")
+        print(f"free-run NRMSE fit {fr.nrmse_fit:.2f} %, RMSE {fr.rmse:.4f} pH, max |e| {rb['free_run']['physical']['max']:.4f} pH "
+              f"(p99 {rb['free_run']['physical']['p99']:.4f})")
+        os_ = rb["one_step"]
+        print(f"one-step output residual max {os_['physical']['max']:.4f} pH (p99 {os_['physical']['p99']:.4f}); "
+              f"state residual ||r||_2 max {os_['state_residual_norm2']['max']:.2e}")
+        if "w_input_equiv" in os_:
+            print(f"input-equivalent one-step disturbance max {os_['w_input_equiv']['physical']['max']:.4f} ml/s "
+                  f"(p99 {os_['w_input_equiv']['physical']['p99']:.4f})")
     if a.out:
         with open(a.out, "w") as fh:
             json.dump(jsonable(out), fh, indent=1)
