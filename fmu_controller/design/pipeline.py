@@ -103,7 +103,7 @@ class TerminalSettings:
 @dataclass(frozen=True)
 class CouplingSettings:
     mode: str = "coordinated"
-    max_candidates: int = 12
+    max_candidates: int = 6
 
     def __post_init__(self):
         _require(self.mode in COUPLINGS, f"coupling.mode must be one of {'|'.join(COUPLINGS)}, got {self.mode!r}")
