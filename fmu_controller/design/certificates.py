@@ -10,8 +10,9 @@ observer.dissipation  (eq:dISS_condition_2_obs, i.e. eq:dISS_condition_obs befor
     DEVIATION: the paper prints the (4,3) block as [P D, N] (i.e. D_o = [D, L]) while its
     (2,3) block uses -Lt; with e+ containing -L eta the consistent block is [P D, -N].
     Q_{o,x} and Q_{o,w_o} are eliminated at their extreme feasible values Q_{o,x} = P/gamma
-    (eq:mRPI_set_condition_2_dISS_obs tight) and Q_{o,w_o} = diag(Q_w0, Q_eta0)/2
-    (eq:mRPI_set_condition_1_dISS_obs tight); both enter the dissipation LMI monotonically,
+    (eq:mRPI_set_condition_2_dISS_obs tight) and Q_{o,w_o} = diag(lambda Q_w0, (1-lambda) Q_eta0)
+    (eq:mRPI_set_condition_1_dISS_obs tight; lambda = 1/2 is the paper's split with the factor-2
+    correction, ours optimises lambda: observer_supply); both enter the dissipation LMI monotonically,
     so this loses nothing and removes two matrix variables.
 observer.locality_w[i]  |At_i e + Dt_i w| <= v_bar_i for e in E(P/gamma), w in E(Q_w0)
     (step 3 of the proof). DEVIATION (less conservative, exact): the fixed w part is evaluated
@@ -79,12 +80,21 @@ def local_indices(h: np.ndarray) -> list[int]:
 # ---------------------------------------------------------------------------------------
 # observer (prop:dISS_observer)
 
-def observer_dissipation_matrix(m: LureModel, sets: DisturbanceSets, L, Lt, P, gamma, h, s):
+def observer_supply(sets: DisturbanceSets, split: float = 0.5) -> np.ndarray:
+    """Q_{o,w_o} = diag(lambda Q_w0, (1 - lambda) Q_eta0): w in E(Q_w0), eta in E(Q_eta0)
+    independently give a supply <= lambda + (1 - lambda) = 1 (lem:RPI_set). The paper's
+    eq:mRPI_set_condition_1_dISS_obs (read with the factor-2 correction) is lambda = 1/2; ours
+    optimises lambda in (0, 1) as an S-procedure multiplier (ObserverDesign.split)."""
+    d, p = sets.Q_w0.shape[0], sets.Q_eta0.shape[0]
+    return np.block([[split * sets.Q_w0, np.zeros((d, p))], [np.zeros((p, d)), (1.0 - split) * sets.Q_eta0]])
+
+
+def observer_dissipation_matrix(m: LureModel, sets: DisturbanceSets, L, Lt, P, gamma, h, s, split: float = 0.5):
     n, nu, d, p = m.n, m.nu, m.d, m.p
     S, H = np.diag(s), np.diag(h)
     AL, AtL = m.A - L @ m.C, m.At - Lt @ m.C
     Do, Dto = np.hstack([m.D, -L]), np.hstack([m.Dt, -Lt])
-    Qw = 0.5 * np.block([[sets.Q_w0, np.zeros((d, p))], [np.zeros((p, d)), sets.Q_eta0]])
+    Qw = observer_supply(sets, split)
     Z = np.zeros
     return np.block([
         [P - P / gamma, -AtL.T @ S, Z((n, d + p)), AL.T @ P],
@@ -100,7 +110,8 @@ def observer_budgets(m: LureModel, sets: DisturbanceSets, v_bar: np.ndarray) -> 
 
 def observer_lmis(m: LureModel, sets: DisturbanceSets, o: ObserverDesign) -> list[NamedMatrix]:
     out: list[NamedMatrix] = [
-        ("observer.dissipation", observer_dissipation_matrix(m, sets, o.L, o.Lt, o.P, o.gamma, o.h, o.s)),
+        ("observer.dissipation", observer_dissipation_matrix(m, sets, o.L, o.Lt, o.P, o.gamma, o.h, o.s, o.split)),
+        ("observer.split_in_0_1", np.diag([o.split, 1.0 - o.split])),
         ("observer.P_pos", o.P), ("observer.S_pos", np.diag(o.s)), ("observer.H_geq_I", np.diag(o.h - 1.0))]
     budgets = observer_budgets(m, sets, o.v_bar)
     for i in local_indices(o.h):

@@ -9,7 +9,8 @@ Step 2 (restricted problem, eq:dISS_condition_obs .. eq:locality_set_dISS_obs1):
              [-(S At - N~ C),   2 S H,            [-S Dt, N~],    (P B_q)'    ],
              [0,                [-S Dt, N~]',     diag(Qw0,Qe0)/2,[P D, -N]'  ],
              [P A - N C,        P B_q,            [P D, -N],      P           ]]
-    (Q_{o,x} = P/g, Q_{o,w_o} = diag(Q_w0, Q_eta0)/2 eliminated exactly, see certificates.py;
+    (Q_{o,x} = P/g, Q_{o,w_o} = diag(lambda Q_w0, (1-lambda) Q_eta0) eliminated exactly, lambda =
+    1/2 (paper) or a variable in (0, 1) (``supply_split = None``, ours), see certificates.py;
     DEVIATION: the noise block is [P D, -N], the paper prints [P D, N]),
     [[P/g, At_i'], [At_i, (v_bar_i - c_w,i)^2]] >= 0 for i in I(H)  (exact locality_w).
 Step 4 (full problem): adds eq:locality_set_dISS_obs2
@@ -77,7 +78,14 @@ def _solve_point(m, sets, ms, ss, sc, h, gamma, settings, sdp_log, step, s0=None
     mu = cp.Variable(nonneg=True)
     S = cp.diag(s)
     H = np.diag(h)
-    Qw = 0.5 * np.block([[ss.Q_w0, np.zeros((d, p))], [np.zeros((p, d)), ss.Q_eta0]])
+    if settings.supply_split is None:   # S-procedure multiplier lambda in (0, 1), a variable
+        lam = cp.Variable()
+        Qw = cp.bmat([[lam * ss.Q_w0, np.zeros((d, p))], [np.zeros((p, d)), (1 - lam) * ss.Q_eta0]])
+        lam_cons = [lam >= 1e-6, lam <= 1 - 1e-6]
+    else:
+        lam = None
+        Qw = cert.observer_supply(ss, settings.supply_split)
+        lam_cons = []
     r21 = -(S @ ms.At - Nt @ ms.C)
     r41 = P @ ms.A - N @ ms.C
     r23 = cp.hstack([-S @ ms.Dt, Nt])
@@ -87,6 +95,7 @@ def _solve_point(m, sets, ms, ss, sc, h, gamma, settings, sdp_log, step, s0=None
                  [np.zeros((d + p, n)), r23.T, Qw, r43.T],
                  [r41, P @ ms.B_q, r43, P]])
     cons = [psd(M, eps), s >= eps, P >> mu * np.eye(n), P << settings.sdp.cond_max * mu * np.eye(n), mu >= eps]
+    cons += lam_cons
     for i in loc:
         cons.append(psd(cp.bmat([[P / gamma, ms.At[i:i + 1].T],
                                  [ms.At[i:i + 1], np.array([[budgets[i] ** 2]])]]), 0.0))
@@ -106,7 +115,9 @@ def _solve_point(m, sets, ms, ss, sc, h, gamma, settings, sdp_log, step, s0=None
         Pv, sv, Nv, Ntv = value(P), value(s), value(N), value(Nt)
         Pv = 0.5 * (Pv + Pv.T)
         des = ObserverDesign(L=sc.L_back(np.linalg.solve(Pv, Nv)), Lt=sc.Lt_back(Ntv / sv[:, None]),
-                             P=sc.P_back(Pv), gamma=gamma, h=h, s=sv, v_bar=vb, objective=settings.objective)
+                             P=sc.P_back(Pv), gamma=gamma, h=h, s=sv, v_bar=vb,
+                             split=settings.supply_split if lam is None else float(lam.value),
+                             objective=settings.objective)
         rep = cert.certify_observer(m, sets, des)
         if s0 is None:  # Step 2 does not impose locality_eta yet
             rep = type(rep)(tuple(c for c in rep.certificates if "locality_eta" not in c.name), rep.cond_P)
@@ -200,6 +211,7 @@ def design_observer(model: LureModel, sets: DisturbanceSets, settings: ObserverS
                                sdp_log.count)
     des, rep, status = best.result
     out = ObserverDesign(L=des.L, Lt=des.Lt, P=des.P, gamma=des.gamma, h=des.h, s=des.s, v_bar=des.v_bar,
+                         split=des.split,
                          objective=settings.objective, objective_value=best.objective, sdp_count=sdp_log.count,
                          seconds=seconds, status=status, certificates=tuple(rep.certificates),
                          search_log=tuple(r.to_dict() for r in sdp_log.records))

@@ -135,7 +135,7 @@ class DesignConfig:
     disturbance: DisturbanceSpec = field(default_factory=DisturbanceSpec)
     constraints: Constraints = field(default_factory=Constraints)
     weights: Weights = field(default_factory=Weights)
-    observer: ObserverSettings = field(default_factory=lambda: ObserverSettings(sdp=_default_sdp()))
+    observer: ObserverSettings = field(default_factory=lambda: ObserverSettings(sdp=_default_sdp(), supply_split=None))
     tube: TubeSettings = field(default_factory=lambda: TubeSettings(sdp=_default_sdp()))
     terminal: TerminalSettings = field(default_factory=TerminalSettings)
     coupling: CouplingSettings = field(default_factory=CouplingSettings)
@@ -169,6 +169,12 @@ class DesignConfig:
                 sdp.setdefault("cond_max", mg.cond_max)
                 sec.setdefault("locality_reserve", getattr(mg, f"{name}_locality_reserve"))
             sec["sdp"] = sdp
+            if name == "observer":
+                mode = (data.get("coupling") or {}).get("mode", CouplingSettings().mode)
+                if "supply_split" not in sec:   # paper: 1/2; ours: optimised multiplier
+                    sec["supply_split"] = 0.5 if mode == "sequential" else None
+                elif sec["supply_split"] == "free":
+                    sec["supply_split"] = None
             kw[name] = from_mapping(cls, sec, name)
         return DesignConfig(**kw)
 

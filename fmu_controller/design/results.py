@@ -108,6 +108,7 @@ class ObserverDesign(_Serial):
     h: np.ndarray
     s: np.ndarray
     v_bar: np.ndarray
+    split: float = 0.5
     objective: str = ""
     objective_value: float = float("nan")
     sdp_count: int = 0
@@ -117,6 +118,7 @@ class ObserverDesign(_Serial):
     search_log: tuple = ()
 
     def __post_init__(self):
+        object.__setattr__(self, "split", float(self.split))
         for n in ("L", "Lt", "P", "h", "s", "v_bar"):
             object.__setattr__(self, n, _arr(getattr(self, n)))
         object.__setattr__(self, "gamma", float(self.gamma))

@@ -93,7 +93,8 @@ def observer_one_step(m: LureModel, sets: DisturbanceSets, o: ObserverDesign, sa
     ep = (m.A - o.L @ m.C) @ e + m.D @ w - o.L @ eta + m.B_q @ (m.q(v) - m.q(vh))
     Vp = np.einsum("ik,ij,jk->k", ep, o.P, ep)
     V = np.einsum("ik,ij,jk->k", e, o.P, e)
-    wq = 0.5 * (np.einsum("ik,ij,jk->k", w, sets.Q_w0, w) + np.einsum("ik,ij,jk->k", eta, sets.Q_eta0, eta))
+    wq = (o.split * np.einsum("ik,ij,jk->k", w, sets.Q_w0, w)
+          + (1.0 - o.split) * np.einsum("ik,ij,jk->k", eta, sets.Q_eta0, eta))
     return [_inside(v, o.v_bar, "observer.locality_v"), _inside(vh, o.v_bar, "observer.locality_v_hat"),
             _check("observer.dissipation", Vp - V, -V / o.gamma + wq, o.gamma),
             _check("observer.invariance", Vp, np.full(samples, o.gamma), o.gamma)]

@@ -125,6 +125,7 @@ class SearchSettings:
 @dataclass(frozen=True)
 class ObserverSettings:
     objective: str = "output"
+    supply_split: float | None = 0.5
     refine_iterations: int = 1
     locality_reserve: float = 0.5
     search: SearchSettings = field(default_factory=SearchSettings)
@@ -134,6 +135,9 @@ class ObserverSettings:
         _require(self.objective in ("trace", "logdet", "maxeig", "output"),
                  f"observer.objective must be trace|logdet|maxeig|output, got {self.objective!r}")
         _num(self.refine_iterations, "observer.refine_iterations", 0, integer=True)
+        if self.supply_split is not None:
+            _num(self.supply_split, "observer.supply_split", 0.0, strict=True)
+            _require(self.supply_split < 1, "observer.supply_split must be in (0, 1) (or absent: optimised)")
         _num(self.locality_reserve, "observer.locality_reserve", 0.0)
         _require(self.locality_reserve < 1, "observer.locality_reserve must be < 1")
 
