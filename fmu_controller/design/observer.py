@@ -45,6 +45,10 @@ from fmu_controller.design.settings import ObserverSettings
 
 log = logging.getLogger(__name__)
 
+#: bounds of the optimised supply split: lambda in [SPLIT_MIN, 1 - SPLIT_MIN] (a multiplier that
+#: makes a block of the LMI nearly singular leaves Clarabel inaccurate; measured on the pH model)
+SPLIT_MIN = 0.05
+
 
 def _objective(P, gamma, Cy, kind, n):
     if kind == "logdet":
@@ -81,7 +85,7 @@ def _solve_point(m, sets, ms, ss, sc, h, gamma, settings, sdp_log, step, s0=None
     if settings.supply_split is None:   # S-procedure multiplier lambda in (0, 1), a variable
         lam = cp.Variable()
         Qw = cp.bmat([[lam * ss.Q_w0, np.zeros((d, p))], [np.zeros((p, d)), (1 - lam) * ss.Q_eta0]])
-        lam_cons = [lam >= 1e-6, lam <= 1 - 1e-6]
+        lam_cons = [lam >= SPLIT_MIN, lam <= 1 - SPLIT_MIN]
     else:
         lam = None
         Qw = cert.observer_supply(ss, settings.supply_split)

@@ -10,8 +10,11 @@ sequential    the paper: observer first (its own objective), then the tube with
 innovation    same order, the tube sees only the innovation nu = C e + eta (exact box bound,
               certificates.tube_disturbance docstring): never more conservative.
 coordinated   (default, ours) the innovation tube, and the observer is CHOSEN FOR THE TUBE:
-              every certified observer of the gamma_o search (grid + refinement at the accepted
-              H_o) is paired with its tube design, and the pair with the smallest tube objective
+              the observer supply split lambda of Q_{o,w_o} = diag(lambda Q_w0, (1-lambda) Q_eta0)
+              is an optimised S-procedure multiplier (certificates.observer_supply), and the
+              best certified observers of the gamma_o search (grid + refinement at the accepted
+              H_o), with the optimised split and with the paper's 1/2, are each paired with their
+              tube design; the pair with the smallest tube objective
               (output half-width of C(E_c + E_o) squared + input_weight x the input half-width
               squared) is kept. Every candidate pair is a complete sequential-structure design
               (same LMIs, same runtime sets), so the certificates are the ordinary ones; the
@@ -238,6 +241,20 @@ def design_pair(m, sets, cfg: DesignConfig, progress: Callable[[str], None] | No
     cands: list = []
     say("observer (Steps 1-4)")
     o = design_observer(m, sets, cfg.observer, candidates=cands if mode == "coordinated" else None)
+    k = cfg.coupling.max_candidates
+    pool = [o] + [c for c in cands if abs(c.gamma - o.gamma) > 1e-12][: max(k // 2, 1) - 1]
+    if mode == "coordinated" and cfg.observer.supply_split is None:
+        # second family: the paper's fixed split 1/2 (the optimised multiplier is not always
+        # solved as accurately, e.g. with no process disturbance; the best certified pair wins)
+        say("observer (Steps 1-4), supply split 1/2")
+        c2: list = []
+        alt = ObserverSettings(**{**{f: getattr(cfg.observer, f) for f in cfg.observer.__dataclass_fields__},
+                                  "supply_split": 0.5})
+        try:
+            o2 = design_observer(m, sets, alt, candidates=c2)
+            pool += [o2] + [c for c in c2 if abs(c.gamma - o2.gamma) > 1e-12][: max(k - len(pool) - 1, 0)]
+        except DesignInfeasible as exc:
+            log.info("observer with split 1/2 infeasible: %s", exc)
     t_obs = time.perf_counter() - t0
     tube_cfg = TubeSettings(**{**{f: getattr(cfg.tube, f) for f in cfg.tube.__dataclass_fields__},
                                "coupling": "sequential" if mode == "sequential" else "innovation"})
@@ -248,7 +265,6 @@ def design_pair(m, sets, cfg: DesignConfig, progress: Callable[[str], None] | No
         clog.append({"observer_gamma": o.gamma, "tube_gamma": t.gamma, "score": _tube_score(m, o, t, tube_cfg.input_weight)})
         return o, t, clog, {"observer": t_obs, "tube": time.perf_counter() - t0 - t_obs}
     # coordinated: pair every certified observer candidate with its tube, keep the best pair
-    pool = [o] + [c for c in cands if abs(c.gamma - o.gamma) > 1e-12][: cfg.coupling.max_candidates - 1]
     best, last_exc = None, None
     for k, oc in enumerate(pool):
         say(f"gain and tube (Step 1f) for observer candidate {k + 1}/{len(pool)} (gamma_o = {oc.gamma:.4g})")
@@ -265,7 +281,7 @@ def design_pair(m, sets, cfg: DesignConfig, progress: Callable[[str], None] | No
             clog.append({"observer_gamma": oc.gamma, "tube": "infeasible"})
             continue
         sc = _tube_score(m, oc, t, tube_cfg.input_weight)
-        clog.append({"observer_gamma": oc.gamma, "tube_gamma": t.gamma, "score": sc})
+        clog.append({"observer_gamma": oc.gamma, "observer_split": oc.split, "tube_gamma": t.gamma, "score": sc})
         if best is None or sc < best[0]:
             best = (sc, oc, t)
     if best is None:
