@@ -17,6 +17,13 @@ Per step, with the current estimate x_hat(k) (normalised):
    counted in ``failures``; with no previous plan (infeasible start, outside the region of
    attraction): status ``infeasible``, the static law u_bar + K (x_hat - x_bar) clipped to U,
    counted in ``infeasible_steps``.
+FATROP (1.1.8) is only started from a primal-feasible initial guess (the shifted plan is one
+whenever the tube argument holds): on an infeasible problem started from an infeasible guess
+it was observed to never return from its restoration phase (N = 3, infeasible start), which a
+co-simulation cannot afford; IPOPT (bounded by max_iter) handles cold starts, setpoint changes
+and infeasible problems. FATROP's tol defaults to 1e-7: at 1e-8 it stalls at a dual
+infeasibility of about 5e-7 on some setpoint moves (primal solution already converged).
+
 Applied input u = u~0 + K (x_hat - x~0) (eq:control_law_tube); a final clip to U is flagged
 (it cannot act on an accepted plan: u~0 in U~ and x_hat - x~0 in E(P_c/gamma_c)).
 An inadmissible setpoint (ass:output_reference_constr) keeps the last admissible one and sets
@@ -50,7 +57,9 @@ class NmpcSettings:
     horizon: int = 10
     solvers: tuple = ("fatrop", "ipopt")
     max_iter: int = 300
-    tol: float = 1e-8
+    fatrop_max_iter: int = 100
+    fatrop_guess_tol: float = 1e-6   # FATROP only from a guess violating opt:NMPC by at most this
+    tol: float = 1e-7      # FATROP stalls at dual infeasibility ~5e-7 on some setpoint moves at 1e-8
     backoff: float = 1e-6
     check_tol: float = 1e-9
 
@@ -60,12 +69,12 @@ class NmpcSettings:
             raise InputError(f"nmpc.horizon: must be >= 1, got {self.horizon}")
         if not self.solvers or any(s not in KNOWN_SOLVERS for s in self.solvers):
             raise InputError(f"nmpc.solvers: {list(self.solvers)}; known: {list(KNOWN_SOLVERS)}")
-        for name in ("tol", "backoff", "check_tol"):
+        for name in ("tol", "backoff", "check_tol", "fatrop_guess_tol"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"nmpc.{name}: must be finite and >= 0")
-        if int(self.max_iter) < 1:
-            raise InputError("nmpc.max_iter: must be >= 1")
+        if int(self.max_iter) < 1 or int(self.fatrop_max_iter) < 1:
+            raise InputError("nmpc.max_iter / nmpc.fatrop_max_iter: must be >= 1")
 
     @staticmethod
     def from_dict(d: dict) -> "NmpcSettings":
@@ -102,7 +111,7 @@ class NmpcResult:
 def _solver_options(name: str, fh: Fhocp, s: NmpcSettings) -> dict:
     if name == "fatrop":
         return {"structure_detection": "auto", "equality": fh.equality, "print_time": False, "debug": False,
-                "fatrop": {"print_level": 0, "max_iter": int(s.max_iter), "tol": float(s.tol)}}
+                "fatrop": {"print_level": 0, "max_iter": int(s.fatrop_max_iter), "tol": float(s.tol)}}
     return {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(s.max_iter),
                                            "tol": float(s.tol)}}
 
@@ -180,6 +189,11 @@ class TubeNmpc:
         fh = self.fhocp
         p = fh.params(x_hat, target)
         z0 = fh.pack(guess.xs, guess.us)
+        x0 = z0[fh.x_slice(0)]
+        if np.max(np.abs(x0 - x_hat)) < 1e-10:
+            # an initial guess exactly at x_hat makes the init-ellipsoid gradient vanish there, on
+            # which FATROP 1.1.8 stalls (zero step, dual infeasibility 1); a 1e-9 nudge avoids it
+            z0[fh.x_slice(0)] = x0 + 1e-9
         solver = self._solvers[name]
         try:
             res = solver(x0=z0, p=p, lbx=fh.lbx, ubx=fh.ubx, lbg=fh.lbg, ubg=fh.ubg)
@@ -196,9 +210,21 @@ class TubeNmpc:
         attempt = (name, str(st.get("return_status", "")), bool(accepted), float(viol) if where else 0.0)
         return (plan if accepted else None), attempt, it, float(res["f"])
 
+    def _order(self, x_hat: np.ndarray, target: Target, guess: Plan) -> tuple:
+        """Solvers to try: FATROP only from a primal-feasible initial guess (see module notes)."""
+        names = self.settings.solvers
+        if "fatrop" not in names:
+            return names
+        fh = self.fhocp
+        viol, _ = fh.violation(fh.pack(guess.xs, guess.us), fh.params(x_hat, target))
+        if viol <= self.settings.fatrop_guess_tol:
+            return names
+        rest = tuple(n for n in names if n != "fatrop")
+        return rest
+
     def _solve(self, x_hat: np.ndarray, target: Target, guess: Plan):
         attempts, iters = [], 0
-        for i, name in enumerate(self.settings.solvers):
+        for i, name in enumerate(self._order(x_hat, target, guess)):
             plan, att, it, cost = self._try(name, x_hat, target, guess)
             attempts.append(att)
             iters += it

@@ -1,0 +1,178 @@
+"""Closed-loop NMPC benchmark: ours (TubeNmpc: SX nlpsol, FATROP then IPOPT) against the plain
+Opti + IPOPT baseline (fmu_controller.runtime.baseline) on the SAME FHOCP instances.
+
+For each horizon N: the RNN model is the plant, x+ = f(x, u, w), y = C x + eta, with w and eta
+uniform in E(Q_w0), E(Q_eta0) scaled by ``disturbance_scale`` (1 = the design bounds); the
+observer is eq:observer_dynamics; the setpoint steps through ``setpoints`` every
+``switch_every`` samples. Each step our controller solves at x_hat(k) and drives the plant; the
+baseline solves the identical problem (same x_hat, target, initial guess = the shifted plan)
+in shadow mode, so both timings come from the same run and the same problems. Reported per N
+(JSON-serialisable, keys used by ``rnnmpc bench``):
+
+    nmpc.N<N>.ours.{median_ms, p95_ms, max_ms, mean_ms, failures, second_solver_steps,
+                    pending_steps, infeasible_steps, steps}
+    nmpc.N<N>.baseline.{median_ms, p95_ms, max_ms, mean_ms, failures, steps}
+    nmpc.N<N>.ratio_median (baseline / ours), ratio_p95
+    nmpc.N<N>.checks.{constraint_violations, tube_u, tube_xhat, tube_y, observer_set}
+    nmpc.N<N>.max_cost_rel_diff (ours vs baseline optimal cost, both accepted)
+
+``failures`` counts steps without an accepted plan (fallback or infeasible). Our time is the
+whole FHOCP part of a step (warm start, every solver try, numpy acceptance check); the
+baseline's is set_value + set_initial + opti.solve().
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from fmu_controller.errors import InputError
+from fmu_controller.runtime import status as S
+from fmu_controller.runtime.baseline import OptiBaseline
+from fmu_controller.runtime.data import ControllerData, in_ellipsoid
+from fmu_controller.runtime.nmpc import NmpcSettings, TubeNmpc
+from fmu_controller.runtime.observer import Observer
+from fmu_controller.runtime.setpoint import SetpointResolver
+
+TUBE_TOL = 1e-7  # relative slack in the containment checks (solver tolerances)
+
+
+@dataclass(frozen=True)
+class BenchSettings:
+    horizons: tuple = (3, 10, 30)
+    steps: int = 200
+    seed: int = 0
+    setpoints: tuple = ()            # normalised; () = chosen from the tightened output set
+    switch_every: int = 50
+    baseline: bool = True
+    disturbance_scale: float = 1.0
+    solvers: tuple = ("fatrop", "ipopt")
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "horizons", tuple(int(h) for h in self.horizons))
+        object.__setattr__(self, "setpoints", tuple(float(s) for s in self.setpoints))
+        object.__setattr__(self, "solvers", tuple(self.solvers))
+        if not self.horizons or min(self.horizons) < 1:
+            raise InputError("bench.horizons: positive integers required")
+        if int(self.steps) < 1 or int(self.switch_every) < 1:
+            raise InputError("bench.steps and bench.switch_every must be >= 1")
+        if not (0 <= float(self.disturbance_scale) <= 1):
+            raise InputError("bench.disturbance_scale: must be in [0, 1]")
+
+    @staticmethod
+    def from_dict(d: dict) -> "BenchSettings":
+        unknown = set(d) - {f.name for f in dataclasses.fields(BenchSettings)}
+        if unknown:
+            raise InputError(f"bench: unknown key(s) {sorted(unknown)}")
+        return BenchSettings(**d)
+
+
+def sample_ellipsoid(rng: np.random.Generator, Q: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """Uniform sample of E(Q / scale^2) = {z : z' Q z <= scale^2} (uniform on [-b, b] if 1-D)."""
+    k = Q.shape[0]
+    if k == 0:
+        return np.zeros(0)
+    g = rng.normal(size=k)
+    r = rng.uniform() ** (1.0 / k)
+    z = g / np.linalg.norm(g) * r * scale
+    w, V = np.linalg.eigh(Q)
+    return V @ (z / np.sqrt(w))
+
+
+def default_setpoints(data: ControllerData, resolver: SetpointResolver) -> tuple:
+    """Admissible setpoints (SISO, normalised) at fractions of the tightened output range."""
+    c, h = 0.5 * (data.y_min_t[0] + data.y_max_t[0]), 0.5 * (data.y_max_t[0] - data.y_min_t[0])
+    out = []
+    for frac in (0.0, 0.5, -0.4, 0.3, -0.6, 0.1):
+        y = c + frac * h
+        if resolver.check([y]).admissible:
+            out.append(y)
+    if not out:
+        raise InputError("bench: no admissible setpoint found in the tightened output set")
+    return tuple(out)
+
+
+def _stats(ms: list[float]) -> dict:
+    a = np.asarray(ms, float)
+    if a.size == 0:
+        return {"median_ms": math.nan, "p95_ms": math.nan, "max_ms": math.nan, "mean_ms": math.nan}
+    return {"median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)), "max_ms": float(a.max()),
+            "mean_ms": float(a.mean())}
+
+
+def closed_loop(data: ControllerData, N: int, settings: BenchSettings, setpoints: tuple,
+                resolver: SetpointResolver, progress: Callable[[str], None] | None = None) -> dict:
+    rng = np.random.default_rng([settings.seed, N])
+    mdl = data.model
+    nmpc = TubeNmpc(data, NmpcSettings(horizon=N, solvers=settings.solvers), resolver)
+    base = OptiBaseline(data, N) if settings.baseline else None
+    t0 = resolver.check([setpoints[0]]).target
+    x = t0.x_bar + sample_ellipsoid(rng, data.P_o / data.gamma_o, 0.5)
+    obs = Observer(data, t0.x_bar)
+    ours_ms, base_ms, base_fail, cost_diff = [], [], 0, 0.0
+    checks = {"constraint_violations": 0, "tube_u": 0, "tube_xhat": 0, "tube_y": 0, "observer_set": 0}
+    statuses: dict[str, int] = {}
+    sc = settings.disturbance_scale
+    for k in range(settings.steps):
+        nmpc.set_setpoint([setpoints[(k // settings.switch_every) % len(setpoints)]])
+        target, x_hat = nmpc.target, obs.x_hat.copy()
+        guess = nmpc.shifted(nmpc.plan, target) if nmpc.plan is not None else nmpc.cold_plan(x_hat, target)
+        r = nmpc.control(x_hat)
+        ours_ms.append(1e3 * r.solve_time_s)
+        statuses[r.status] = statuses.get(r.status, 0) + 1
+        if base is not None:
+            b = base.solve(x_hat, target, guess.xs, guess.us)
+            base_ms.append(1e3 * b.seconds)
+            base_fail += int(not b.success)
+            if b.success and r.status in (S.OPTIMAL, S.OPTIMAL_SECOND):
+                cost_diff = max(cost_diff, abs(b.cost - r.cost) / max(1e-9, abs(r.cost)))
+        # plant, measurement, checks
+        w = sample_ellipsoid(rng, data.Q_w0, sc)
+        eta = sample_ellipsoid(rng, data.Q_eta0, sc)
+        y_true = mdl.C @ x
+        u = r.u
+        checks["constraint_violations"] += int(np.any(u < data.u_min - 1e-9) or np.any(u > data.u_max + 1e-9)
+                                               or np.any(y_true < data.y_min - 1e-9)
+                                               or np.any(y_true > data.y_max + 1e-9))
+        if r.status in (S.OPTIMAL, S.OPTIMAL_SECOND, S.SETPOINT_PENDING, S.FALLBACK):
+            e_t = x_hat - r.x_nominal
+            checks["tube_xhat"] += int(not in_ellipsoid(e_t, data.P_c, data.gamma_c, TUBE_TOL))
+            checks["tube_u"] += int(np.any(np.abs(u - r.u_nominal) > data.u_tube_half * (1 + TUBE_TOL) + 1e-12))
+            checks["tube_y"] += int(np.any(np.abs(y_true - mdl.C @ r.x_nominal) > data.y_tube_half * (1 + TUBE_TOL)))
+        checks["observer_set"] += int(not in_ellipsoid(x - x_hat, data.P_o, data.gamma_o, TUBE_TOL))
+        y_meas = y_true + eta
+        obs.update(u, y_meas)
+        x = mdl.step(x, u, w if mdl.d else None)
+        if progress is not None and (k + 1) % 50 == 0:
+            progress(f"N={N}: {k + 1}/{settings.steps} steps")
+    fails = statuses.get(S.FALLBACK, 0) + statuses.get(S.INFEASIBLE, 0)
+    ours = {**_stats(ours_ms), "failures": int(fails), "second_solver_steps": int(nmpc.second_solver_steps),
+            "pending_steps": int(nmpc.pending_steps), "infeasible_steps": int(nmpc.infeasible_steps),
+            "steps": int(settings.steps), "statuses": statuses, "build_s": float(nmpc.build_seconds)}
+    out = {"ours": ours, "checks": checks}
+    if base is not None:
+        out["baseline"] = {**_stats(base_ms), "failures": int(base_fail), "steps": int(settings.steps)}
+        out["ratio_median"] = float(out["baseline"]["median_ms"] / ours["median_ms"])
+        out["ratio_p95"] = float(out["baseline"]["p95_ms"] / ours["p95_ms"])
+        out["max_cost_rel_diff"] = float(cost_diff)
+    return out
+
+
+def run_nmpc_benchmark(data: ControllerData, settings: BenchSettings | None = None,
+                       progress: Callable[[str], None] | None = None) -> dict:
+    """The benchmark of the module docstring; returns {"nmpc": {"N3": ..., "N10": ..., ...}}."""
+    settings = settings or BenchSettings()
+    resolver = SetpointResolver(data)
+    setpoints = settings.setpoints or default_setpoints(data, resolver)
+    t0 = time.perf_counter()
+    res = {f"N{N}": closed_loop(data, N, settings, setpoints, resolver, progress) for N in settings.horizons}
+    res["settings"] = {**dataclasses.asdict(settings), "setpoints": list(setpoints),
+                       "model": {"n": data.model.n, "nv": data.model.nv, "d": data.model.d},
+                       "certified_data": data.certified, "seconds": time.perf_counter() - t0}
+    res["settings"]["horizons"] = list(settings.horizons)
+    res["settings"]["solvers"] = list(settings.solvers)
+    return {"nmpc": res}

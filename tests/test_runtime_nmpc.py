@@ -1,0 +1,171 @@
+"""Tube NMPC on the certified synthetic case: FHOCP numpy vs CasADi, applied input in U,
+fallback feasibility, setpoint handling, infeasible start, closed-loop tube containment."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fmu_controller.runtime import status as S
+from fmu_controller.runtime.bench import sample_ellipsoid
+from fmu_controller.runtime.data import in_ellipsoid
+from fmu_controller.runtime.fhocp import Fhocp
+from fmu_controller.runtime.nmpc import NmpcSettings, TubeNmpc
+from fmu_controller.runtime.observer import Observer
+from fmu_controller.runtime.setpoint import SetpointResolver
+from fmu_controller.runtime.synthetic import synthetic_case
+
+
+@pytest.fixture(scope="module")
+def data():
+    return synthetic_case()
+
+
+@pytest.fixture(scope="module")
+def resolver(data):
+    return SetpointResolver(data)
+
+
+def test_fhocp_numpy_and_casadi_agree(data, resolver):
+    fh = Fhocp(data, 6)
+    rng = np.random.default_rng(1)
+    t = resolver.check([0.3]).target
+    for _ in range(20):
+        z = rng.normal(scale=0.7, size=fh.nz)
+        p = fh.params(rng.normal(scale=0.5, size=3), t)
+        g_ca = np.asarray(fh.g_function(z, p), float).ravel()
+        np.testing.assert_allclose(fh.g_numpy(z, p), g_ca, rtol=1e-12, atol=1e-12)
+        assert fh.cost_numpy(z, p) == pytest.approx(float(fh.cost_function(z, p)), rel=1e-12)
+    assert len(fh.equality) == fh.lbg.size == fh.g_function.size1_out(0)
+    names = [r.name for r in fh.rows]
+    assert names[0] == "dyn[0]" and names[1] == "init" and names[-1] == "terminal"
+    assert sum(r.name.startswith("loc[") for r in fh.rows) == 6  # one finite locality row per stage
+
+
+def _closed_loop(data, nmpc, obs, x, steps, rng, setpoints, switch=15, scale=1.0):
+    """RNN plant with w, eta uniform at the design bounds; yields per-step records."""
+    mdl = data.model
+    out = []
+    for k in range(steps):
+        nmpc.set_setpoint([setpoints[(k // switch) % len(setpoints)]])
+        x_hat = obs.x_hat.copy()
+        r = nmpc.control(x_hat)
+        out.append((x.copy(), x_hat, r))
+        w = sample_ellipsoid(rng, data.Q_w0, scale)
+        eta = sample_ellipsoid(rng, data.Q_eta0, scale)
+        obs.update(r.u, mdl.C @ x + eta)
+        x = mdl.step(x, r.u, w)
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_closed_loop_stays_in_tubes(data, resolver, seed):
+    rng = np.random.default_rng(seed)
+    nmpc = TubeNmpc(data, NmpcSettings(horizon=8), resolver)
+    sps = [0.0, 0.5, -0.45, 0.25]
+    t0 = resolver.check([sps[0]]).target
+    x = t0.x_bar + sample_ellipsoid(rng, data.P_o / data.gamma_o, 0.9)
+    obs = Observer(data, t0.x_bar)
+    rec = _closed_loop(data, nmpc, obs, x, 60, rng, sps)
+    for x, x_hat, r in rec:
+        assert r.status in (S.OPTIMAL, S.OPTIMAL_SECOND), r.attempts
+        e_t = x_hat - r.x_nominal
+        assert in_ellipsoid(e_t, data.P_c, data.gamma_c, 1e-7)                    # x_hat - x~ in E(P_c/gamma_c)
+        assert in_ellipsoid(x - x_hat, data.P_o, data.gamma_o, 1e-7)              # e in E(P_o/gamma_o)
+        assert np.all(np.abs(r.u - r.u_nominal) <= data.u_tube_half * (1 + 1e-7))  # u in u~ + K E
+        y = data.model.C @ x
+        assert np.all(np.abs(y - data.model.C @ r.x_nominal) <= data.y_tube_half * (1 + 1e-7))
+        assert np.all(r.u >= data.u_min) and np.all(r.u <= data.u_max) and not r.clipped
+        assert np.all(y >= data.y_min) and np.all(y <= data.y_max)
+        assert np.all(r.u_nominal >= data.u_min_t - 1e-12) and np.all(r.u_nominal <= data.u_max_t + 1e-12)
+    assert nmpc.failures == 0 and nmpc.infeasible_steps == 0
+    # the output reaches the last setpoint's neighbourhood
+    assert abs(float((data.model.C @ rec[-1][0])[0]) - sps[(59 // 15) % 4]) < 0.1
+
+
+def test_fallback_is_feasible_when_previous_plan_was(data, resolver, monkeypatch):
+    """Both solvers 'fail': the shifted plan completed by the auxiliary law satisfies the FHOCP
+    (tightened) constraints at the new estimate, and the applied input stays in U."""
+    rng = np.random.default_rng(5)
+    nmpc = TubeNmpc(data, NmpcSettings(horizon=8), resolver)
+    nmpc.set_setpoint([0.0])
+    obs = Observer(data, resolver.check([0.0]).target.x_bar)
+    x = obs.x_hat + sample_ellipsoid(rng, data.P_o / data.gamma_o, 0.9)
+    nmpc.set_setpoint([0.5])
+    rec = _closed_loop(data, nmpc, obs, x, 4, rng, [0.5])   # a few solved steps (plan mid-transient)
+    x = rec[-1][0]
+    x = data.model.step(x, rec[-1][2].u, sample_ellipsoid(rng, data.Q_w0))
+    monkeypatch.setattr(nmpc, "_solve", lambda *a, **k: (None, "", -1, [("fake", "failed", False, 0.0)], 0, np.nan))
+    fh = nmpc.fhocp
+    for _ in range(12):  # beyond the horizon: the plan becomes the auxiliary law in X_f
+        prev = nmpc.plan
+        x_hat = obs.x_hat.copy()
+        cand = nmpc.shifted(prev)
+        viol, where = fh.violation(fh.pack(cand.xs, cand.us), fh.params(x_hat, cand.target))
+        assert viol <= 1e-9, where
+        r = nmpc.control(x_hat)
+        assert r.status == S.FALLBACK
+        np.testing.assert_allclose(r.x_nominal, cand.xs[0])
+        assert np.all(r.u >= data.u_min) and np.all(r.u <= data.u_max) and not r.clipped
+        obs.update(r.u, data.model.C @ x + sample_ellipsoid(rng, data.Q_eta0))
+        x = data.model.step(x, r.u, sample_ellipsoid(rng, data.Q_w0))
+    assert nmpc.failures == 12
+
+
+def test_inadmissible_setpoint_keeps_last(data, resolver):
+    nmpc = TubeNmpc(data, NmpcSettings(horizon=5), resolver)
+    assert nmpc.set_setpoint([0.2]).admissible
+    t = nmpc.target
+    for bad in ([0.999], [np.nan], [5.0]):
+        chk = nmpc.set_setpoint(bad)
+        assert not chk.admissible and nmpc.setpoint_status == "setpoint_inadmissible"
+        assert nmpc.target is t
+    r = nmpc.control(t.x_bar)
+    assert r.status == S.OPTIMAL
+
+
+def test_infeasible_start_uses_static_law(data, resolver):
+    nmpc = TubeNmpc(data, NmpcSettings(horizon=3), resolver)
+    nmpc.set_setpoint([0.8])
+    x_far = resolver.check([-0.8]).target.x_bar   # far from 0.8: not reachable with N = 3
+    r = nmpc.control(x_far)
+    assert r.status == S.INFEASIBLE and nmpc.infeasible_steps == 1 and r.plan is None
+    t = nmpc.target
+    u_static = np.clip(t.u_bar + data.K @ (x_far - t.x_bar), data.u_min, data.u_max)
+    np.testing.assert_allclose(r.u, u_static)
+    assert nmpc.feasible_at(t.x_bar, t) and not nmpc.feasible_at(x_far, t)
+
+
+def test_unreachable_new_setpoint_tracks_previous(data, resolver):
+    """A setpoint outside the N = 3 region from the current state: the previous setpoint's FHOCP
+    (recursively feasible) is solved instead, status setpoint_pending, no fallback; the new
+    setpoint is retried every step and tracked once a reachable one is requested."""
+    nmpc = TubeNmpc(data, NmpcSettings(horizon=3), resolver)
+    nmpc.set_setpoint([-0.8])
+    x = resolver.check([-0.8]).target.x_bar.copy()
+    assert nmpc.control(x).status == S.OPTIMAL
+    nmpc.set_setpoint([0.8])
+    for _ in range(5):
+        r = nmpc.control(x)
+        assert r.status == S.SETPOINT_PENDING and nmpc.plan.target.y_bar[0] == pytest.approx(-0.8)
+        x = data.model.step(x, r.u)
+    assert nmpc.failures == 0 and nmpc.pending_steps == 5
+    nmpc.set_setpoint([-0.6])
+    statuses = []
+    for _ in range(25):
+        r = nmpc.control(x)
+        statuses.append(r.status)
+        x = data.model.step(x, r.u)
+    assert set(statuses) <= {S.OPTIMAL, S.OPTIMAL_SECOND}
+    assert abs(float((data.model.C @ x)[0]) + 0.6) < 0.02
+
+
+def test_ipopt_only_and_settings_validation(data, resolver):
+    nmpc = TubeNmpc(data, NmpcSettings(horizon=4, solvers=("ipopt",)), resolver)
+    nmpc.set_setpoint([0.1])
+    r = nmpc.control(resolver.check([0.0]).target.x_bar)
+    assert r.status == S.OPTIMAL and r.solver == "ipopt"
+    from fmu_controller.errors import InputError
+    with pytest.raises(InputError):
+        NmpcSettings.from_dict({"horizon": 5, "solver": "fatrop"})
+    with pytest.raises(InputError):
+        NmpcSettings(solvers=("qpoases",))
