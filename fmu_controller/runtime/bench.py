@@ -14,7 +14,7 @@ in shadow mode, so both timings come from the same run and the same problems. Re
     nmpc.N<N>.baseline.{median_ms, p95_ms, max_ms, mean_ms, failures, steps}
     nmpc.N<N>.ratio_median (baseline / ours), ratio_p95
     nmpc.N<N>.checks.{constraint_violations, tube_u, tube_xhat, tube_y, observer_set}
-    nmpc.N<N>.max_cost_rel_diff (ours vs baseline optimal cost, both accepted)
+    nmpc.N<N>.max_cost_abs_diff (|J_baseline - J_ours|, steps where both were accepted)
 
 ``failures`` counts steps without an accepted plan (fallback or infeasible). Our time is the
 whole FHOCP part of a step (warm start, every solver try, numpy acceptance check); the
@@ -129,7 +129,7 @@ def closed_loop(data: ControllerData, N: int, settings: BenchSettings, setpoints
             base_ms.append(1e3 * b.seconds)
             base_fail += int(not b.success)
             if b.success and r.status in (S.OPTIMAL, S.OPTIMAL_SECOND):
-                cost_diff = max(cost_diff, abs(b.cost - r.cost) / max(1e-9, abs(r.cost)))
+                cost_diff = max(cost_diff, abs(b.cost - r.cost))
         # plant, measurement, checks
         w = sample_ellipsoid(rng, data.Q_w0, sc)
         eta = sample_ellipsoid(rng, data.Q_eta0, sc)
@@ -158,7 +158,7 @@ def closed_loop(data: ControllerData, N: int, settings: BenchSettings, setpoints
         out["baseline"] = {**_stats(base_ms), "failures": int(base_fail), "steps": int(settings.steps)}
         out["ratio_median"] = float(out["baseline"]["median_ms"] / ours["median_ms"])
         out["ratio_p95"] = float(out["baseline"]["p95_ms"] / ours["p95_ms"])
-        out["max_cost_rel_diff"] = float(cost_diff)
+        out["max_cost_abs_diff"] = float(cost_diff)
     return out
 
 
