@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
     res = run_design(rnn, cfg, mdoc, say)
     doc = design_document(res, mdoc["content_sha256"], Path(args.model).name, command="rnnmpc design")
     save_design(out, doc)
-    print(summary(doc, out))
+    print(summary(doc, out, res.seconds))
     return 0
 
 
@@ -70,7 +70,7 @@ def _iv(v, unit, fmt="{:.3f}"):
     return "empty" if v is None else f"{fmt.format(v[0])}-{fmt.format(v[1])} {unit}"
 
 
-def summary(doc: dict, out) -> str:
+def summary(doc: dict, out, seconds: dict) -> str:
     tp = doc["tightening"]["physical"]
     sp = doc["setpoints"]["physical"]
     d = doc["disturbance"]["resolved"]
@@ -78,7 +78,8 @@ def summary(doc: dict, out) -> str:
     worst = min(certs, key=lambda c: c["min_eig"])
     lines = [
         f"design written to {out} (sha256 {doc['content_sha256'][:12]}), coupling {doc['coupling']['mode']}, "
-        f"{doc['timing']['total']:.1f} s",
+        f"{seconds['total']:.1f} s ("
+        + ", ".join(f"{k} {v:.1f} s" for k, v in seconds.items() if k != "total") + ")",
         f"disturbances: |eta| <= {d['eta_bar_physical'][0]:g} pH, |w| <= {d['w_bar_physical'][0]:.4g} ml/s "
         f"({doc['disturbance']['spec']['w_source']})",
         f"observer: H_o = {[round(h, 3) for h in doc['observer']['h']]}, gamma_o = {doc['observer']['gamma']:.4g}; "

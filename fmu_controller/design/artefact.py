@@ -21,7 +21,8 @@ Layout (all matrices in NORMALISED model units unless a key says ``physical``):
   controller_data   exactly the keys of fmu_controller.runtime.data.ControllerData.from_dict
                     (model with the design's D_w, Dt; +inf stored as the string "inf"), except
                     design_sha256, which is this artefact's content_sha256
-  timing            seconds per stage; settings: the full DesignConfig
+  settings          the full DesignConfig (no timings: the same inputs give the same bytes;
+                    ``rnnmpc design`` prints the time of every stage)
 Loading checks schema, version, hash (InputError naming the hash), shapes and names.
 """
 from __future__ import annotations
@@ -54,7 +55,7 @@ def _num_list(v) -> np.ndarray:
 
 
 def _strip(d: dict) -> dict:
-    return {k: v for k, v in d.items() if k != "search_log"}
+    return {k: v for k, v in d.items() if k not in ("search_log", "seconds")}
 
 
 def design_document(res, model_sha256: str, source: str, command: str | None = None) -> dict:
@@ -84,7 +85,7 @@ def design_document(res, model_sha256: str, source: str, command: str | None = N
         "coupling": {"mode": res.config.coupling.mode, "candidates": res.coupling_log},
         "observer": _strip(res.observer.to_dict()),
         "tube": _strip(res.tube.to_dict()),
-        "terminal": res.terminal.to_dict(),
+        "terminal": _strip(res.terminal.to_dict()),
         "tightening": {
             "normalised": {"w_y": tg["w_y"], "w_u": tg["w_u"], "v_c": _inf(tg["v_c"]), "v_o": _inf(tg["v_o"]),
                            "v_nominal": _inf(tg["v_nominal"]), "y_lo": b["y_lo"], "y_hi": b["y_hi"],
@@ -98,7 +99,6 @@ def design_document(res, model_sha256: str, source: str, command: str | None = N
         "cond_P": res.report.cond_P,
         "sampled_checks": [c.to_dict() for c in res.sampled],
         "controller_data": cd,
-        "timing": {k: round(v, 3) for k, v in res.seconds.items()},
         "settings": res.config.to_dict(),
     }
     prov = provenance(config=res.config.to_dict(), inputs={source: model_sha256}, command=command)
