@@ -6,7 +6,9 @@ versions, python, git revision if available, input hashes, config), the body key
 artefact, and ``content_sha256``: SHA-256 of the canonical serialisation of the whole
 document *without* the ``content_sha256`` key (JSON, sorted keys, separators ``,``/``:``,
 UTF-8, no NaN/inf; floats as Python's shortest round-trip repr, so writing and reading
-back reproduces the hash exactly). No timestamps: the same inputs give the same bytes.
+back reproduces the hash exactly). The envelope adds no timestamps; two runs on the same
+inputs differ only in what the body records about the run itself (e.g. the model
+artefact's ``identification.seconds``) and in the git revision.
 
 Loading (:func:`load_artefact`) checks that the file parses, the schema name and version
 are supported, the hash matches, and runs the caller's shape validator on the body; every
