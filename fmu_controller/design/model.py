@@ -25,7 +25,7 @@ import scipy.linalg as sla
 from fmu_controller.design.exceptions import (DesignInputError, NotDetectableError,
                                               NotStabilisableError)
 from fmu_controller.design.sector import get_sigmoid
-from fmu_controller.rnn.diagnostics import PBH_TOL, _pbh
+from fmu_controller.rnn.diagnostics import PBH_TOL, pbh_test
 
 
 
@@ -146,7 +146,7 @@ def check_detectable(model: LureModel) -> None:
     """lem:NScond_obs: (A, C) detectable, else NotDetectableError (PBH test of
     :func:`fmu_controller.rnn.diagnostics.pbh`, the one implementation shared with the model
     diagnostics)."""
-    ok, margin = _pbh(model.A.T, model.C.T, True)
+    ok, margin = pbh_test(model.A.T, model.C.T, True)
     if not ok:
         raise NotDetectableError(
             "model refused before any SDP: (A, C) is not detectable (lem:NScond_obs); PBH margin "
@@ -155,7 +155,7 @@ def check_detectable(model: LureModel) -> None:
 
 def check_stabilisable(model: LureModel) -> None:
     """lem:NScond: (A, B) stabilisable, else NotStabilisableError (shared PBH test)."""
-    ok, margin = _pbh(model.A, model.B, True)
+    ok, margin = pbh_test(model.A, model.B, True)
     if not ok:
         raise NotStabilisableError(
             "model refused before any SDP: (A, B) is not stabilisable (lem:NScond); PBH margin "

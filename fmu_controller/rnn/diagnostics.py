@@ -32,7 +32,10 @@ def spectral_radius(M: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M)))) if M.size else 0.0
 
 
-def _pbh(A: np.ndarray, B: np.ndarray, only_unstable: bool) -> tuple[bool, float | None]:
+def pbh_test(A: np.ndarray, B: np.ndarray, only_unstable: bool) -> tuple[bool, float | None]:
+    """PBH rank test of (A, B): rank [A - lam I, B] = n for every eigenvalue lam of A (only
+    |lam| >= 1 when ``only_unstable``: stabilisability; pass (A', C') for detectability).
+    Returns (holds, smallest normalised singular value over the tested eigenvalues or None)."""
     n = A.shape[0]
     scale = max(np.linalg.norm(np.hstack([A, B]), 2), 1.0)
     margins = []
@@ -49,10 +52,10 @@ def _pbh(A: np.ndarray, B: np.ndarray, only_unstable: bool) -> tuple[bool, float
 
 def pbh(model: RnnModel) -> dict:
     r = reformulate(model)
-    stab, stab_m = _pbh(r.A, r.B, True)
-    det, det_m = _pbh(r.A.T, r.C.T, True)
-    ctrb, ctrb_m = _pbh(r.A, r.B, False)
-    obsv, obsv_m = _pbh(r.A.T, r.C.T, False)
+    stab, stab_m = pbh_test(r.A, r.B, True)
+    det, det_m = pbh_test(r.A.T, r.C.T, True)
+    ctrb, ctrb_m = pbh_test(r.A, r.B, False)
+    obsv, obsv_m = pbh_test(r.A.T, r.C.T, False)
     return {"stabilisable": stab, "stabilisable_margin": stab_m, "detectable": det, "detectable_margin": det_m,
             "controllable": ctrb, "controllable_margin": ctrb_m, "observable": obsv, "observable_margin": obsv_m,
             "tolerance": PBH_TOL}
