@@ -169,3 +169,28 @@ def test_ipopt_only_and_settings_validation(data, resolver):
         NmpcSettings.from_dict({"horizon": 5, "solver": "fatrop"})
     with pytest.raises(InputError):
         NmpcSettings(solvers=("qpoases",))
+
+
+class _FakeSolver:
+    """Stands in for an nlpsol: sleeps when p[0] > 0 (a 'hang'), else returns x = x0."""
+
+    def __call__(self, **args):
+        import time
+        if float(args["p"][0]) > 0:
+            time.sleep(30)
+        return {"x": args["x0"], "f": 0.0}
+
+    def stats(self):
+        return {"success": True, "return_status": "ok", "iter_count": 1}
+
+
+def test_watchdog_kills_a_hanging_solver_and_recovers():
+    from fmu_controller.runtime.watchdog import WatchdogSolver
+    w = WatchdogSolver(_FakeSolver(), 0.2)
+    res, st = w(x0=np.ones(3), p=np.zeros(1))
+    assert st["success"] and np.allclose(res["x"], 1.0)
+    res, st = w(x0=np.ones(3), p=np.ones(1))
+    assert res is None and "timeout" in st["return_status"] and w.kills == 1
+    res, st = w(x0=np.full(3, 2.0), p=np.zeros(1))   # a fresh worker answers again
+    assert st["success"] and np.allclose(res["x"], 2.0)
+    w.close()

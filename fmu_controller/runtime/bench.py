@@ -84,10 +84,11 @@ def sample_ellipsoid(rng: np.random.Generator, Q: np.ndarray, scale: float = 1.0
 
 
 def default_setpoints(data: ControllerData, resolver: SetpointResolver) -> tuple:
-    """Admissible setpoints (SISO, normalised) at fractions of the tightened output range."""
+    """Admissible setpoints (SISO, normalised): moderate moves (0.2 of the tightened half-range)
+    around its centre, so that short horizons can follow them too."""
     c, h = 0.5 * (data.y_min_t[0] + data.y_max_t[0]), 0.5 * (data.y_max_t[0] - data.y_min_t[0])
     out = []
-    for frac in (0.0, 0.5, -0.4, 0.3, -0.6, 0.1):
+    for frac in (0.0, 0.2, 0.4, 0.2, 0.0, -0.2, -0.4, -0.2):
         y = c + frac * h
         if resolver.check([y]).admissible:
             out.append(y)
@@ -119,12 +120,15 @@ def closed_loop(data: ControllerData, N: int, settings: BenchSettings, setpoints
     sc = settings.disturbance_scale
     for k in range(settings.steps):
         nmpc.set_setpoint([setpoints[(k // settings.switch_every) % len(setpoints)]])
-        target, x_hat = nmpc.target, obs.x_hat.copy()
-        guess = nmpc.shifted(nmpc.plan, target) if nmpc.plan is not None else nmpc.cold_plan(x_hat, target)
+        target, x_hat, prev = nmpc.target, obs.x_hat.copy(), nmpc.plan
         r = nmpc.control(x_hat)
         ours_ms.append(1e3 * r.solve_time_s)
         statuses[r.status] = statuses.get(r.status, 0) + 1
         if base is not None:
+            # the baseline solves the problem whose plan we applied (the previous target when pending)
+            if r.status == S.SETPOINT_PENDING:
+                target = prev.target
+            guess = nmpc.shifted(prev, target) if prev is not None else nmpc.cold_plan(x_hat, target)
             b = base.solve(x_hat, target, guess.xs, guess.us)
             base_ms.append(1e3 * b.seconds)
             base_fail += int(not b.success)
@@ -147,7 +151,7 @@ def closed_loop(data: ControllerData, N: int, settings: BenchSettings, setpoints
         y_meas = y_true + eta
         obs.update(u, y_meas)
         x = mdl.step(x, u, w if mdl.d else None)
-        if progress is not None and (k + 1) % 50 == 0:
+        if progress is not None and (k + 1) % 25 == 0:
             progress(f"N={N}: {k + 1}/{settings.steps} steps")
     fails = statuses.get(S.FALLBACK, 0) + statuses.get(S.INFEASIBLE, 0)
     ours = {**_stats(ours_ms), "failures": int(fails), "second_solver_steps": int(nmpc.second_solver_steps),

@@ -21,7 +21,12 @@ FATROP (1.1.8) is only started from a primal-feasible initial guess (the shifted
 whenever the tube argument holds): on an infeasible problem started from an infeasible guess
 it was observed to never return from its restoration phase (N = 3, infeasible start), which a
 co-simulation cannot afford; IPOPT (bounded by max_iter) handles cold starts, setpoint changes
-and infeasible problems. FATROP's tol defaults to 1e-7: at 1e-8 it stalls at a dual
+and infeasible problems. With its default mu_init = 0.1 FATROP also
+left a FEASIBLE warm start with a full step (primal infeasibility 2.5e3 at iteration 2 on the pH
+design, N = 10) and never returned; mu_init = 1e-3 (the guess is near-optimal) avoids it in every
+closed loop of the synthetic case, yet still hung on the pH design; FATROP has no wall-time
+option and a CasADi call cannot be interrupted, so FATROP runs in a forked worker process
+(fmu_controller.runtime.watchdog) killed after ``fatrop_timeout_s``, then IPOPT is tried. FATROP's tol defaults to 1e-7: at 1e-8 it stalls at a dual
 infeasibility of about 5e-7 on some setpoint moves (primal solution already converged).
 
 Applied input u = u~0 + K (x_hat - x~0) (eq:control_law_tube); a final clip to U is flagged
@@ -44,6 +49,7 @@ from fmu_controller.errors import InputError
 from fmu_controller.runtime.data import ControllerData, in_ellipsoid
 from fmu_controller.runtime.fhocp import Fhocp
 from fmu_controller.runtime.setpoint import SetpointCheck, SetpointResolver, Target
+from fmu_controller.runtime.watchdog import WatchdogSolver
 from fmu_controller.runtime.status import (FALLBACK, INFEASIBLE, NO_SETPOINT, OPTIMAL, OPTIMAL_SECOND,
                                            SETPOINT_PENDING)
 
@@ -58,6 +64,8 @@ class NmpcSettings:
     solvers: tuple = ("fatrop", "ipopt")
     max_iter: int = 300
     fatrop_max_iter: int = 100
+    fatrop_mu_init: float = 1e-3     # warm-started barrier (default 1e-1 diverged and hung, see notes)
+    fatrop_timeout_s: float = 0.25   # FATROP runs in a watchdog worker process; 0 = in-process
     fatrop_guess_tol: float = 1e-6   # FATROP only from a guess violating opt:NMPC by at most this
     tol: float = 1e-7      # FATROP stalls at dual infeasibility ~5e-7 on some setpoint moves at 1e-8
     backoff: float = 1e-6
@@ -69,7 +77,7 @@ class NmpcSettings:
             raise InputError(f"nmpc.horizon: must be >= 1, got {self.horizon}")
         if not self.solvers or any(s not in KNOWN_SOLVERS for s in self.solvers):
             raise InputError(f"nmpc.solvers: {list(self.solvers)}; known: {list(KNOWN_SOLVERS)}")
-        for name in ("tol", "backoff", "check_tol", "fatrop_guess_tol"):
+        for name in ("tol", "backoff", "check_tol", "fatrop_guess_tol", "fatrop_mu_init", "fatrop_timeout_s"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"nmpc.{name}: must be finite and >= 0")
@@ -111,7 +119,8 @@ class NmpcResult:
 def _solver_options(name: str, fh: Fhocp, s: NmpcSettings) -> dict:
     if name == "fatrop":
         return {"structure_detection": "auto", "equality": fh.equality, "print_time": False, "debug": False,
-                "fatrop": {"print_level": 0, "max_iter": int(s.fatrop_max_iter), "tol": float(s.tol)}}
+                "fatrop": {"print_level": 0, "max_iter": int(s.fatrop_max_iter), "tol": float(s.tol),
+                           "mu_init": float(s.fatrop_mu_init)}}
     return {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(s.max_iter),
                                            "tol": float(s.tol)}}
 
@@ -126,9 +135,11 @@ class TubeNmpc:
         self.fhocp = Fhocp(data, self.settings.horizon, self.settings.backoff)
         self.resolver = resolver or SetpointResolver(data)
         t0 = time.perf_counter()
-        self._solvers = {name: ca.nlpsol(f"fhocp_{name}", name, self.fhocp.nlp,
-                                         _solver_options(name, self.fhocp, self.settings))
-                         for name in self.settings.solvers}
+        self._solvers = {}
+        for name in self.settings.solvers:
+            sol = ca.nlpsol(f"fhocp_{name}", name, self.fhocp.nlp, _solver_options(name, self.fhocp, self.settings))
+            timeout = self.settings.fatrop_timeout_s if name == "fatrop" else 0.0
+            self._solvers[name] = WatchdogSolver(sol, timeout) if timeout > 0 else sol
         self.build_seconds = time.perf_counter() - t0
         self.target: Target | None = None
         self.setpoint_status = "none"
@@ -196,8 +207,13 @@ class TubeNmpc:
             z0[fh.x_slice(0)] = x0 + 1e-9
         solver = self._solvers[name]
         try:
-            res = solver(x0=z0, p=p, lbx=fh.lbx, ubx=fh.ubx, lbg=fh.lbg, ubg=fh.ubg)
-            st = solver.stats()
+            if isinstance(solver, WatchdogSolver):
+                res, st = solver(x0=z0, p=p, lbx=fh.lbx, ubx=fh.ubx, lbg=fh.lbg, ubg=fh.ubg)
+                if res is None:
+                    return None, (name, st["return_status"], False, math.inf), 0, math.nan
+            else:
+                res = solver(x0=z0, p=p, lbx=fh.lbx, ubx=fh.ubx, lbg=fh.lbg, ubg=fh.ubg)
+                st = solver.stats()
         except RuntimeError as exc:  # evaluation error inside the solver
             return None, (name, f"error: {exc}", False, math.inf), 0, math.nan
         ok = bool(st.get("success", False))
@@ -276,6 +292,16 @@ class TubeNmpc:
             log.debug("nmpc step: %s (%s)", status, attempts)
         return NmpcResult(uc, u_nom.copy(), x_nom.copy(), status, solver, time.perf_counter() - t0, iters, cost,
                           tuple(attempts), clipped, self.plan, message)
+
+    @property
+    def watchdog_kills(self) -> int:
+        return sum(s.kills for s in self._solvers.values() if isinstance(s, WatchdogSolver))
+
+    def close(self) -> None:
+        """Stop worker processes (also done at garbage collection)."""
+        for s in self._solvers.values():
+            if isinstance(s, WatchdogSolver):
+                s.close()
 
     def feasible_at(self, x_hat, target: Target) -> bool:
         """Is the FHOCP feasible (some solver accepted) at x_hat for target? (cold start; for
