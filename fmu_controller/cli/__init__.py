@@ -25,15 +25,13 @@ COMMANDS: dict[str, str | None] = {
     "certify": "fmu_controller.cli.certify_cmd",
     "build": "fmu_controller.cli.build_cmd",
     "run": None,
-    "roa": None,
-    "bench": None,
+    "roa": "fmu_controller.cli.roa_cmd",
+    "bench": "fmu_controller.cli.bench_cmd",
 }
 
 _PLANNED_HELP = {
     "identify": "train the RNN model on data (not available yet)",
     "run": "co-simulate a scenario file (not available yet)",
-    "roa": "region-of-attraction analysis, the paper's Fig. 2 (not available yet)",
-    "bench": "NMPC and design timings (not available yet)",
 }
 
 

@@ -1,0 +1,60 @@
+"""Load a design artefact (schema ``rnnmpc.design`` v1) for the runtime, cvxpy-free.
+
+``fmu_controller.design.artefact.controller_data_dict`` does the same conversion, but it lives
+in the design package (the only place allowed to import cvxpy, SPEC §2); importing it today
+does not pull in cvxpy, but nothing guarantees that stays so. This module only uses the
+generic envelope checks of :mod:`fmu_controller.artefact` (schema, version, content hash) and
+builds :class:`fmu_controller.runtime.data.ControllerData` from the ``controller_data``
+section with ``design_sha256`` = the artefact's ``content_sha256`` (as controller_data_dict).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from fmu_controller.artefact import HASH_KEY, load_artefact
+from fmu_controller.errors import InputError
+from fmu_controller.runtime.data import ControllerData
+
+SCHEMA = "rnnmpc.design"
+SCHEMA_VERSIONS = (1,)
+
+#: the design shipped with the package (made by rnnmpc design from ph_model.json + ph_design.toml)
+DEFAULT_DESIGN = Path(__file__).resolve().parents[1] / "artefacts" / "ph_design.json"
+
+
+@dataclass(frozen=True, eq=False)
+class DesignForRuntime:
+    path: Path
+    sha256: str
+    data: ControllerData
+    controller_data: dict      # the dict given to ControllerData.from_dict (JSON-serialisable)
+
+
+def _validate(doc: dict) -> None:
+    cd = doc.get("controller_data")
+    if not isinstance(cd, dict):
+        raise InputError("missing key controller_data")
+
+
+def controller_data_dict(doc: dict) -> dict:
+    """``controller_data`` with design_sha256 filled in (same result as the design package's)."""
+    d = dict(doc["controller_data"])
+    d["design_sha256"] = doc[HASH_KEY]
+    d["static_y_certified"] = tuple(d.get("static_y_certified") or ())
+    return d
+
+
+def load_design_for_runtime(path: str | Path | None = None) -> DesignForRuntime:
+    """Read and check the artefact (InputError naming the file on any failure)."""
+    p = Path(path) if path is not None else DEFAULT_DESIGN
+    doc = load_artefact(p, SCHEMA, SCHEMA_VERSIONS, _validate)
+    cd = controller_data_dict(doc)
+    try:
+        data = ControllerData.from_dict(cd)
+    except InputError as exc:
+        raise InputError(f"{p}: {exc}") from None
+    return DesignForRuntime(path=p, sha256=doc[HASH_KEY], data=data, controller_data=cd)
+
+
+__all__ = ["DEFAULT_DESIGN", "DesignForRuntime", "load_design_for_runtime", "controller_data_dict"]

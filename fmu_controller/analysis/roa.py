@@ -1,0 +1,362 @@
+"""Region of attraction in output terms (the paper's Section 6, Fig. 2; SPEC §4).
+
+A G x G grid of physical outputs y_k = y_min + (k + 1/2) (y_max - y_min) / G (cell centres of
+the output constraint box Y) serves both as initial steady states y_bar0 (rows, index i) and
+as setpoints y_bar (columns, index j). The paper assumes "the system has reached the desired
+steady state when the setpoint change occurs", so a cell (y_bar0, y_bar) starts at the
+equilibrium x_bar0 of y_bar0 with x_hat(0) = x_bar0 (and e(0) = 0), and y_bar0 must itself be
+an admissible setpoint (ass:output_reference_constr, the setpoint the loop was tracking).
+Otherwise the cell is infeasible for every law (reason ``initial_inadmissible``).
+
+Feasibility per cell (exactly SPEC §4):
+- static law (eq:control_law_tracking, th:closed_loop_K_as_gain): the static certificate holds
+  at y_bar (y_bar in ``ControllerData.static_y_certified``, prop:dISS Steps 5-6, with an
+  equilibrium u_bar in U~ as StaticLaw.set_setpoint requires) AND
+  x_bar0 - x_bar in E(P_c/gamma_c), i.e. (x_bar0 - x_bar)' P_c (x_bar0 - x_bar) <= gamma_c
+  (``static_margin`` is that ratio; <= 1 is inside).
+- NMPC with horizon N: y_bar admissible for the NMPC (SetpointResolver: equilibrium, Y~, U~,
+  V_c cap V_o, gamma_f > 0) AND the FHOCP opt:NMPC of the runtime (fmu_controller.runtime.fhocp,
+  with gamma_f(x_bar, u_bar)) is feasible at k = 0 with x_hat = x_bar0. Decided by
+  (1) the runtime's own feasibility test ``TubeNmpc.feasible_at`` (cold start from the
+  auxiliary-law plan, IPOPT; FATROP is only ever started by the runtime from a guess that is
+  already feasible, which (2) covers, so it is not built here), and, when the solver does not
+  accept a plan, (2) two explicit candidates checked against the TRUE constraints with
+  ``Fhocp.violation``: the steady plan x~ = x_bar, u~ = u_bar (feasible whenever the static
+  region test holds and y_bar is admissible: x_hat - x~0 = x_bar0 - x_bar in E(P_c/gamma_c)),
+  and the auxiliary-law plan itself. A candidate is a proof of feasibility; its use is recorded
+  (``nmpc_N<N>_by`` = "solver" | "candidate" | ""), and ``solver_misses`` counts cells
+  where the solver did not find what a candidate proves.
+The fractions are over all G^2 cells. Inclusions static => N3 => N10 hold in theory (steady
+plan; a plan for N extended by the auxiliary law inside the invariant terminal set is feasible
+for N' > N); violations per cell are counted in ``checks``.
+
+Work: the parent resolves the G setpoints once (equilibria, gamma_f) and sends every worker the
+controller data and its cells; each worker process builds its FHOCP solvers ONCE (cached per
+design and settings) and evaluates chunks of cells. Executors: in-process (workers = 1), local
+processes (concurrent.futures, spawn), or a Dask cluster (``scheduler`` address; dask imported
+lazily). Cells are strided over chunks for load balance and re-assembled by index, and every
+cell is a pure function of its inputs, so the results are identical for every executor.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from typing import Callable
+
+import numpy as np
+
+from fmu_controller.errors import InputError
+from fmu_controller.runtime.data import ControllerData, in_ellipsoid
+from fmu_controller.runtime.setpoint import SetpointResolver, Target
+
+log = logging.getLogger(__name__)
+
+LAWS = ("static",)  # plus nmpc_N<N> per horizon
+
+
+@dataclass(frozen=True)
+class RoaSettings:
+    grid: int = 20
+    horizons: tuple = (3, 10)
+    workers: int = 0                 # 0: os.cpu_count()
+    max_iter: int = 300              # IPOPT iterations per feasibility test
+    chunks_per_worker: int = 4
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "horizons", tuple(int(h) for h in self.horizons))
+        if int(self.grid) < 2:
+            raise InputError(f"--grid: must be >= 2, got {self.grid}")
+        if int(self.workers) < 0:
+            raise InputError(f"--workers: must be >= 1, got {self.workers}")
+        if not self.horizons or min(self.horizons) < 1:
+            raise InputError("roa.horizons: positive integers required")
+        if int(self.max_iter) < 1 or int(self.chunks_per_worker) < 1:
+            raise InputError("roa.max_iter / roa.chunks_per_worker: must be >= 1")
+
+    @property
+    def resolved_workers(self) -> int:
+        return int(self.workers) if int(self.workers) > 0 else max(1, os.cpu_count() or 1)
+
+
+@dataclass(frozen=True, eq=False)
+class CellTask:
+    index: int
+    i: int                      # initial steady state y_bar0 = grid[i]
+    j: int                      # setpoint y_bar = grid[j]
+    initial_ok: bool
+    x_bar0: np.ndarray | None
+    target: Target | None       # equilibrium of y_bar (None: no equilibrium)
+    setpoint_admissible: bool   # for the NMPC
+    static_setpoint: bool       # static certificate holds at y_bar
+
+
+@dataclass(frozen=True, eq=False)
+class RoaResult:
+    settings: RoaSettings
+    y_grid: np.ndarray               # physical pH
+    y_grid_normalised: np.ndarray
+    cells: tuple                     # dicts, index order (i-major)
+    design_sha256: str
+    seconds: float = math.nan
+    executor: str = ""
+    admissible_physical: tuple = ()
+    static_physical: tuple = ()
+    y_box_physical: tuple = ()
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def laws(self) -> tuple:
+        return ("static",) + tuple(f"nmpc_N{N}" for N in self.settings.horizons)
+
+    def matrix(self, law: str) -> np.ndarray:
+        """(G, G) bool, [i, j] = feasible from y_bar0 = grid[i] for setpoint y_bar = grid[j]."""
+        G = self.settings.grid
+        out = np.zeros((G, G), bool)
+        for c in self.cells:
+            out[c["i"], c["j"]] = c[law]
+        return out
+
+    @property
+    def fractions(self) -> dict:
+        n = len(self.cells)
+        return {law: sum(bool(c[law]) for c in self.cells) / n for law in self.laws}
+
+    @property
+    def checks(self) -> dict:
+        laws = self.laws
+        out = {}
+        for a, b in zip(laws[:-1], laws[1:]):
+            out[f"{a}_not_{b}"] = sum(bool(c[a]) and not c[b] for c in self.cells)
+        for law in laws[1:]:
+            out[f"{law}_solver_misses"] = sum(c[f"{law}_by"] == "candidate" for c in self.cells)
+        fr = self.fractions
+        seq = [fr[law] for law in laws]
+        out["fractions_ordered"] = bool(all(x <= y for x, y in zip(seq[:-1], seq[1:])) and seq[-1] > seq[0])
+        out["inclusions_hold"] = all(out[f"{a}_not_{b}"] == 0 for a, b in zip(laws[:-1], laws[1:]))
+        return out
+
+    def results_sha256(self) -> str:
+        """Hash of the deterministic part (cells), for comparing executors."""
+        return hashlib.sha256(json.dumps(list(self.cells), sort_keys=True).encode()).hexdigest()
+
+    def to_dict(self) -> dict:
+        return {
+            "schema": "rnnmpc.roa", "schema_version": 1,
+            "design_sha256": self.design_sha256,
+            "feasible_fraction": self.fractions,
+            "checks": self.checks,
+            "grid": {"size": self.settings.grid, "y_physical": self.y_grid.tolist(),
+                     "y_normalised": self.y_grid_normalised.tolist(),
+                     "rows": "initial steady state y_bar0 (index i)", "columns": "setpoint y_bar (index j)",
+                     "y_box_physical": list(self.y_box_physical)},
+            "admissible_grid_range_physical": list(self.admissible_physical),
+            "static_setpoints_physical": list(self.static_physical),
+            "horizons": list(self.settings.horizons),
+            "matrices": {law: self.matrix(law).astype(int).tolist() for law in self.laws},
+            "cells": list(self.cells),
+            "results_sha256": self.results_sha256(),
+            "run": {"seconds": self.seconds, "executor": self.executor,
+                    "workers": self.settings.resolved_workers, "max_iter": self.settings.max_iter,
+                    **self.extra},
+        }
+
+
+# ------------------------------------------------------------------------------------------------
+# worker side
+_STATE: dict = {}
+
+
+def _worker_state(payload: dict) -> dict:
+    """Solvers built once per worker process and design/settings key."""
+    key = payload["key"]
+    st = _STATE.get(key)
+    if st is None:
+        from fmu_controller.runtime.nmpc import NmpcSettings, TubeNmpc
+        data = ControllerData.from_dict(payload["data"])
+        resolver = SetpointResolver(data)
+        nmpc = {N: TubeNmpc(data, NmpcSettings(horizon=N, solvers=("ipopt",), max_iter=payload["max_iter"]),
+                            resolver) for N in payload["horizons"]}
+        st = {"data": data, "nmpc": nmpc}
+        _STATE.clear()
+        _STATE[key] = st
+        log.debug("roa worker %d: solvers built for N = %s", os.getpid(), payload["horizons"])
+    return st
+
+
+def _candidate(nmpc, x0: np.ndarray, target: Target) -> str:
+    fh, tol = nmpc.fhocp, nmpc.settings.check_tol
+    p = fh.params(x0, target)
+    N = fh.N
+    steady = (np.tile(target.x_bar, (N + 1, 1)), np.tile(target.u_bar, (N, 1)))
+    if fh.violation(fh.pack(*steady), p)[0] <= tol:
+        return "steady"
+    cold = nmpc.cold_plan(x0, target)
+    if fh.violation(fh.pack(cold.xs, cold.us), p)[0] <= tol:
+        return "auxiliary"
+    return ""
+
+
+def evaluate_cell(state: dict, task: CellTask) -> dict:
+    d = state["data"]
+    out = {"index": task.index, "i": task.i, "j": task.j, "static_margin": None, "reason": ""}
+    laws = ["static"] + [f"nmpc_N{N}" for N in state["nmpc"]]
+    for law in laws:
+        out[law] = False
+        if law != "static":
+            out[f"{law}_by"] = ""
+            out[f"{law}_candidate"] = ""
+    if not task.initial_ok:
+        out["reason"] = "initial_inadmissible"
+        return out
+    if task.target is None:
+        out["reason"] = "no_equilibrium"
+        return out
+    x0 = np.asarray(task.x_bar0, float)
+    dx = x0 - task.target.x_bar
+    out["static_margin"] = round(float(dx @ d.P_c @ dx) / d.gamma_c, 12)
+    out["static"] = bool(task.static_setpoint and in_ellipsoid(dx, d.P_c, d.gamma_c))
+    if not task.setpoint_admissible:
+        out["reason"] = "setpoint_inadmissible"
+        return out
+    for N, nmpc in state["nmpc"].items():
+        law = f"nmpc_N{N}"
+        if nmpc.feasible_at(x0, task.target):
+            out[law], out[f"{law}_by"] = True, "solver"
+            continue
+        cand = _candidate(nmpc, x0, task.target)
+        if cand:
+            out[law], out[f"{law}_by"], out[f"{law}_candidate"] = True, "candidate", cand
+    return out
+
+
+def evaluate_chunk(payload: dict, tasks: list) -> list:
+    st = _worker_state(payload)
+    return [evaluate_cell(st, t) for t in tasks]
+
+
+# ------------------------------------------------------------------------------------------------
+# parent side
+def grid_physical(data: ControllerData, G: int) -> np.ndarray:
+    nm = data.model.normalisation
+    lo = float(np.ravel(nm.y_to_physical(data.y_min))[0])
+    hi = float(np.ravel(nm.y_to_physical(data.y_max))[0])
+    return lo + (np.arange(G) + 0.5) * (hi - lo) / G
+
+
+def build_tasks(data: ControllerData, settings: RoaSettings) -> tuple[list, np.ndarray, np.ndarray]:
+    if data.model.p != 1 or data.model.m != 1:
+        raise InputError("roa: the output-space region of attraction needs a SISO design")
+    nm = data.model.normalisation
+    yp = grid_physical(data, settings.grid)
+    yn = np.array([float(np.ravel(nm.y_to_model([v]))[0]) for v in yp])
+    resolver = SetpointResolver(data)
+    checks = [resolver.check([v]) for v in yn]
+    tasks = []
+    G = settings.grid
+    for i in range(G):
+        c0 = checks[i]
+        for j in range(G):
+            c = checks[j]
+            tasks.append(CellTask(
+                index=i * G + j, i=i, j=j, initial_ok=bool(c0.admissible),
+                x_bar0=None if c0.target is None else c0.target.x_bar.copy(), target=c.target,
+                setpoint_admissible=bool(c.admissible),
+                static_setpoint=bool(c.target is not None and c.target.static_certified)))
+    return tasks, yp, yn
+
+
+def _chunks(tasks: list, n: int) -> list[list]:
+    n = max(1, min(n, len(tasks)))
+    return [tasks[c::n] for c in range(n)]
+
+
+def _payload(data: ControllerData, settings: RoaSettings) -> dict:
+    cd = data.to_dict()
+    key = hashlib.sha256(json.dumps({"data": cd, "h": settings.horizons, "it": settings.max_iter},
+                                    sort_keys=True).encode()).hexdigest()
+    return {"key": key, "data": cd, "horizons": list(settings.horizons), "max_iter": int(settings.max_iter)}
+
+
+def _run_local(payload, chunks, workers, progress, total) -> list:
+    results, done = [], 0
+    if workers == 1:
+        for ch in chunks:
+            results.extend(evaluate_chunk(payload, ch))
+            done += len(ch)
+            progress(done, total)
+        return results
+    ctx = get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+        futs = {ex.submit(evaluate_chunk, payload, ch): len(ch) for ch in chunks}
+        for f in as_completed(futs):
+            results.extend(f.result())
+            done += futs[f]
+            progress(done, total)
+    return results
+
+
+def _run_dask(address: str, payload, chunks, progress, total) -> list:
+    try:
+        from dask.distributed import Client, as_completed as dask_completed
+    except ImportError:
+        raise InputError("--scheduler needs dask.distributed: install the dask extra "
+                         "(pip install 'rnnmpc[dask]')") from None
+    try:
+        client = Client(address, timeout="20s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise InputError(f"--scheduler {address}: cannot connect ({exc})") from None
+    results, done = [], 0
+    try:
+        pl = client.scatter(payload, broadcast=True)
+        futs = [client.submit(evaluate_chunk, pl, ch, pure=False) for ch in chunks]
+        sizes = {f.key: len(ch) for f, ch in zip(futs, chunks)}
+        for f in dask_completed(futs):
+            results.extend(f.result())
+            done += sizes[f.key]
+            progress(done, total)
+    finally:
+        client.close()
+    return results
+
+
+def run_roa(data: ControllerData, settings: RoaSettings | None = None,
+            progress: Callable[[int, int], None] | None = None, scheduler: str | None = None) -> RoaResult:
+    """The analysis of the module docstring."""
+    settings = settings or RoaSettings()
+    progress = progress or (lambda done, total: None)
+    t0 = time.perf_counter()
+    tasks, yp, yn = build_tasks(data, settings)
+    payload = _payload(data, settings)
+    workers = settings.resolved_workers
+    chunks = _chunks(tasks, workers * settings.chunks_per_worker)
+    if scheduler:
+        cells = _run_dask(scheduler, payload, chunks, progress, len(tasks))
+        executor = f"dask {scheduler}"
+    else:
+        cells = _run_local(payload, chunks, workers, progress, len(tasks))
+        executor = "in-process" if workers == 1 else f"{workers} local processes"
+    cells.sort(key=lambda c: c["index"])
+    if [c["index"] for c in cells] != list(range(len(tasks))):
+        from fmu_controller.errors import RuntimeFailure
+        raise RuntimeFailure("roa: some grid cells were not evaluated")
+    nm = data.model.normalisation
+    phys = lambda v: float(np.ravel(nm.y_to_physical([v]))[0])  # noqa: E731
+    adm = [t for t in tasks if t.i == 0 and t.setpoint_admissible]
+    adm_phys = (float(yp[min(t.j for t in adm)]), float(yp[max(t.j for t in adm)])) if adm else ()
+    st = data.static_y_certified
+    return RoaResult(settings=settings, y_grid=yp, y_grid_normalised=yn, cells=tuple(cells),
+                     design_sha256=data.design_sha256, seconds=time.perf_counter() - t0, executor=executor,
+                     admissible_physical=adm_phys,
+                     static_physical=(phys(st[0]), phys(st[1])) if st else (),
+                     y_box_physical=(phys(float(data.y_min[0])), phys(float(data.y_max[0]))))
+
+
+__all__ = ["RoaSettings", "RoaResult", "CellTask", "run_roa", "evaluate_cell", "evaluate_chunk",
+           "build_tasks", "grid_physical"]

@@ -1,0 +1,134 @@
+"""``rnnmpc bench``: NMPC and design timings, ours vs a baseline formulation, in one run.
+
+NMPC part: :func:`fmu_controller.runtime.bench.run_nmpc_benchmark` on the design (default: the
+shipped ph_design.json): closed loops with the identified RNN as plant, disturbances and noise
+uniform at the design bounds, setpoint changes; per horizon our step time (SX nlpsol, FATROP then
+IPOPT, fallback) and the plain Opti + IPOPT baseline solving the same FHOCP instances in shadow
+mode, in the same run. Design part: the whole LMI design pipeline
+(fmu_controller.design.pipeline.run_design, as ``rnnmpc design``) on the default model
+ph_model.json with the committed settings ph_design.toml, timed (``design.seconds``).
+
+JSON keys (SPEC §3.2): nmpc.N<N>.ours.{median_ms, p95_ms, max_ms, failures, ...},
+nmpc.N<N>.baseline.{median_ms, p95_ms, max_ms, failures}, nmpc.N<N>.ratio_median
+(baseline / ours), nmpc.N<N>.checks, design.seconds, design.stages. Exit 0 after a completed
+run (the figures are the result; the table marks the issue-5 targets), 2 on bad options.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+from fmu_controller.errors import InputError
+
+HELP = "NMPC and design timings: ours vs a plain Opti + IPOPT baseline in the same run (JSON out)"
+
+ARTEFACTS = Path(__file__).resolve().parents[1] / "artefacts"
+DEFAULT_MODEL = ARTEFACTS / "ph_model.json"
+DEFAULT_CONFIG = ARTEFACTS / "ph_design.toml"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--design", help="design artefact JSON for the NMPC part (default: shipped ph_design.json)")
+    p.add_argument("--out", help="JSON results (written atomically); without it only the table is printed")
+    p.add_argument("--steps", type=int, default=200, help="closed-loop steps per horizon (default 200)")
+    p.add_argument("--horizons", default="3,10,30", help="comma-separated horizons (default 3,10,30)")
+    p.add_argument("--seed", type=int, default=0, help="seed of disturbances, noise and initial error")
+    p.add_argument("--no-design", action="store_true", help="skip the design timing (design.seconds = null)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def parse_horizons(text: str) -> tuple[int, ...]:
+    try:
+        hs = tuple(int(v) for v in str(text).split(",") if v.strip())
+    except ValueError:
+        raise InputError(f"--horizons: {text!r} is not a comma-separated list of integers") from None
+    if not hs or min(hs) < 1:
+        raise InputError(f"--horizons: {text!r}: positive integers required")
+    if len(set(hs)) != len(hs):
+        raise InputError(f"--horizons: {text!r}: repeated horizon")
+    return hs
+
+
+def time_design(model_path: Path = DEFAULT_MODEL, config_path: Path = DEFAULT_CONFIG) -> dict:
+    """Run the design pipeline as ``rnnmpc design`` does and time it (wall clock)."""
+    from fmu_controller.cli.design_cmd import load_config
+    from fmu_controller.design.pipeline import run_design
+    from fmu_controller.rnn.model import RnnModel
+    from fmu_controller.rnn.store import load_model_document
+
+    cfg, _ = load_config(str(config_path))
+    mdoc = load_model_document(model_path)
+    rnn = RnnModel.from_dict(mdoc["model"])
+    lg = logging.getLogger("fmu_controller.design")
+    level = lg.level
+    lg.setLevel(logging.WARNING)  # the pipeline logs every SDP at INFO
+    try:
+        t0 = time.perf_counter()
+        res = run_design(rnn, cfg, mdoc, lambda s: None)
+        seconds = time.perf_counter() - t0
+    finally:
+        lg.setLevel(level)
+    return {"seconds": float(seconds), "stages": {k: float(v) for k, v in res.seconds.items()},
+            "model": model_path.name, "config": config_path.name,
+            "certified": bool(res.report.passed and all(c.passed for c in res.sampled))}
+
+
+def table(res: dict) -> str:
+    rows = [f"{'N':>4} | {'ours median/p95/max ms':>24} | {'baseline median/p95/max ms':>27} | {'ratio':>6} | "
+            f"{'fail ours/base':>14} | {'2nd/pend':>8} | viol c/u/y/xhat/obs"]
+    for key, r in res["nmpc"].items():
+        if not key.startswith("N"):
+            continue
+        o, b, c = r["ours"], r.get("baseline"), r["checks"]
+        bs = f"{b['median_ms']:7.2f}/{b['p95_ms']:7.2f}/{b['max_ms']:7.1f}" if b else "-"
+        rows.append(f"{key[1:]:>4} | {o['median_ms']:7.2f}/{o['p95_ms']:7.2f}/{o['max_ms']:7.1f} | {bs:>27} | "
+                    f"{r.get('ratio_median', float('nan')):6.1f} | {o['failures']:>6}/{(b or {}).get('failures', '-'):<7} | "
+                    f"{o['second_solver_steps']:>3}/{o['pending_steps']:<4} | "
+                    f"{c['constraint_violations']}/{c['tube_u']}/{c['tube_y']}/{c['tube_xhat']}/{c['observer_set']}")
+    d = res.get("design") or {}
+    if d.get("seconds") is not None:
+        rows.append(f"design: {d['seconds']:.1f} s (" + ", ".join(f"{k} {v:.1f} s" for k, v in d["stages"].items()
+                                                          if k != "total") + f") on {d['model']} + {d['config']}")
+    return "\n".join(rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fmu_controller.analysis.design_data import load_design_for_runtime
+    from fmu_controller.artefact import jsonable
+    from fmu_controller.fileio import ensure_writable, write_text_atomic
+    from fmu_controller.runtime.bench import BenchSettings, run_nmpc_benchmark
+
+    horizons = parse_horizons(args.horizons)
+    if args.steps < 1:
+        raise InputError(f"--steps: must be >= 1, got {args.steps}")
+    if args.seed < 0:
+        raise InputError(f"--seed: must be >= 0, got {args.seed}")
+    out = ensure_writable(args.out) if args.out else None
+    design = load_design_for_runtime(args.design)
+    say = (lambda s: None) if args.quiet else (lambda s: sys.stderr.write(f"bench: {s}\n"))
+    settings = BenchSettings(horizons=horizons, steps=args.steps, seed=args.seed)
+    t0 = time.perf_counter()
+    res = run_nmpc_benchmark(design.data, settings, progress=say)
+    nmpc_seconds = time.perf_counter() - t0
+    if args.no_design:
+        res["design"] = {"seconds": None, "skipped": True}
+    else:
+        say("timing the design pipeline (ph_model.json + ph_design.toml)")
+        res["design"] = time_design()
+    res.update(schema="rnnmpc.bench", schema_version=1, design_sha256=design.sha256,
+               design_path=design.path.name, seconds={"nmpc": nmpc_seconds})
+    print(table(res))
+    n10 = res["nmpc"].get("N10")
+    if n10 and "baseline" in n10:
+        ok = n10["ratio_median"] >= 3 and n10["ours"]["failures"] == 0
+        print(f"N = 10: ours {n10['ours']['median_ms']:.2f} ms vs baseline {n10['baseline']['median_ms']:.2f} ms "
+              f"median (x{n10['ratio_median']:.1f}), {n10['ours']['failures']} failures in {n10['ours']['steps']} "
+              f"steps: target (>= 3x, 0 failures) {'met' if ok else 'NOT met'}")
+    if out is not None:
+        write_text_atomic(out, json.dumps(jsonable(res), indent=1, allow_nan=False) + "\n")
+        print(f"written: {out}")
+    return 0
