@@ -65,7 +65,7 @@ class NmpcSettings:
     max_iter: int = 300
     fatrop_max_iter: int = 100
     fatrop_mu_init: float = 1e-3     # warm-started barrier (default 1e-1 diverged and hung, see notes)
-    fatrop_timeout_s: float = 0.25   # FATROP runs in a watchdog worker process; 0 = in-process
+    fatrop_timeout_s: float = 0.1    # FATROP runs in a watchdog worker process; 0 = in-process
     fatrop_guess_tol: float = 1e-6   # FATROP only from a guess violating opt:NMPC by at most this
     tol: float = 1e-7      # FATROP stalls at dual infeasibility ~5e-7 on some setpoint moves at 1e-8
     backoff: float = 1e-6
