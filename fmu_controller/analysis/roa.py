@@ -302,12 +302,19 @@ def _run_local(payload, chunks, workers, progress, total) -> list:
     return results
 
 
-def _run_dask(address: str, payload, chunks, progress, total) -> list:
+def require_dask():
+    """dask.distributed, imported lazily; InputError (exit 2) naming the extra if missing."""
     try:
-        from dask.distributed import Client, as_completed as dask_completed
+        import dask.distributed as distributed
     except ImportError:
         raise InputError("--scheduler needs dask.distributed: install the dask extra "
                          "(pip install 'rnnmpc[dask]')") from None
+    return distributed
+
+
+def _run_dask(address: str, payload, chunks, progress, total) -> list:
+    distributed = require_dask()
+    Client, dask_completed = distributed.Client, distributed.as_completed
     try:
         client = Client(address, timeout="20s")
     except (OSError, TimeoutError, ValueError) as exc:
@@ -331,6 +338,8 @@ def run_roa(data: ControllerData, settings: RoaSettings | None = None,
     """The analysis of the module docstring."""
     settings = settings or RoaSettings()
     progress = progress or (lambda done, total: None)
+    if scheduler:
+        require_dask()  # fail before any work
     t0 = time.perf_counter()
     tasks, yp, yn = build_tasks(data, settings)
     payload = _payload(data, settings)

@@ -45,6 +45,9 @@ def run(args: argparse.Namespace) -> int:
     if not out.parent.exists() and str(out.parent):
         raise InputError(f"--out {out}: parent folder {out.parent} does not exist")
     settings = RoaSettings(grid=args.grid, workers=args.workers or 0)
+    if args.scheduler:
+        from fmu_controller.analysis.roa import require_dask
+        require_dask()
     design = load_design_for_runtime(args.design)
     out.mkdir(exist_ok=True)
     ensure_writable(out / "roa.json")
