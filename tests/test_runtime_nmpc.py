@@ -35,6 +35,10 @@ def test_fhocp_numpy_and_casadi_agree(data, resolver):
         g_ca = np.asarray(fh.g_function(z, p), float).ravel()
         np.testing.assert_allclose(fh.g_numpy(z, p), g_ca, rtol=1e-12, atol=1e-12)
         assert fh.cost_numpy(z, p) == pytest.approx(float(fh.cost_function(z, p)), rel=1e-12)
+        # the runtime's acceptance check gives the same verdict with either evaluator
+        v_np, where_np = fh.violation(z, p, evaluator="numpy")
+        v_ca, where_ca = fh.violation(z, p, evaluator="casadi")
+        assert v_np == pytest.approx(v_ca, rel=1e-12, abs=1e-12) and where_np == where_ca
     assert len(fh.equality) == fh.lbg.size == fh.g_function.size1_out(0)
     names = [r.name for r in fh.rows]
     assert names[0] == "dyn[0]" and names[1] == "init" and names[-1] == "terminal"

@@ -136,6 +136,7 @@ class Fhocp:
                 add(f"loc[{k}]", vb.size, -vb, vb, -vb + b, vb - b)
         add("terminal", 1, [-np.inf], [1.0], [-np.inf], [1.0 - b])
         self.rows = tuple(rows)
+        self._row_starts = np.array([r.start for r in rows])
         self.lbg, self.ubg = np.array(lo, float), np.array(hi, float)
         self.lbg_true, self.ubg_true = np.array(lo_t, float), np.array(hi_t, float)
         self.equality = [r.equality for r in rows for _ in range(r.size)]
@@ -156,16 +157,27 @@ class Fhocp:
     def cost_numpy(self, z, p) -> float:
         return float(self._cost(np.asarray(z, float), np.asarray(p, float), np))
 
-    def violation(self, z, p) -> tuple[float, str]:
+    def violation(self, z, p, evaluator: str = "numpy") -> tuple[float, str]:
         """Largest violation of the TRUE constraints of opt:NMPC at z (0 if feasible), and where.
-        Ellipsoid rows are measured relative to their bound 1, linear rows absolutely."""
-        g = self.g_numpy(z, p)
+        Ellipsoid rows are measured relative to their bound 1, linear rows absolutely.
+
+        ``evaluator="numpy"`` evaluates the constraints with the numpy twin; ``"casadi"`` with
+        the compiled ``g_function`` of the same expressions (about 20 times faster; the two
+        agree to 1e-12, tests/test_runtime_fhocp.py). Either way the solver's own claims are
+        not used: the constraints are re-evaluated at the returned point against the true
+        (un-backed-off) bounds."""
+        if evaluator == "numpy":
+            g = self.g_numpy(z, p)
+        elif evaluator == "casadi":
+            g = np.asarray(self.g_function(np.asarray(z, float), np.asarray(p, float)), float).ravel()
+        else:
+            raise ValueError(f"violation: evaluator must be 'numpy' or 'casadi', got {evaluator!r}")
         worst, where = 0.0, ""
-        for r in self.rows:
-            s = slice(r.start, r.start + r.size)
-            v = np.maximum(g[s] - self.ubg_true[s], self.lbg_true[s] - g[s])
-            if v.size and float(v.max()) > worst:
-                worst, where = float(v.max()), r.name
+        v = np.maximum(g - self.ubg_true, self.lbg_true - g)
+        if v.size:
+            i = int(np.argmax(v))  # first row attaining the maximum, as a loop over rows would find
+            if v[i] > 0.0:
+                worst, where = float(v[i]), self.rows[int(np.searchsorted(self._row_starts, i, "right")) - 1].name
         z = np.asarray(z, float)
         vx = np.maximum(z - self.ubx_true, self.lbx_true - z)
         if float(vx.max()) > worst:

@@ -70,9 +70,12 @@ class NmpcSettings:
     tol: float = 1e-7      # FATROP stalls at dual infeasibility ~5e-7 on some setpoint moves at 1e-8
     backoff: float = 1e-6
     check_tol: float = 1e-9
+    check_evaluator: str = "casadi"  # acceptance check: compiled g ("casadi") or the numpy twin
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "solvers", tuple(self.solvers))
+        if self.check_evaluator not in ("casadi", "numpy"):
+            raise InputError(f"nmpc.check_evaluator: 'casadi' or 'numpy', got {self.check_evaluator!r}")
         if int(self.horizon) < 1:
             raise InputError(f"nmpc.horizon: must be >= 1, got {self.horizon}")
         if not self.solvers or any(s not in KNOWN_SOLVERS for s in self.solvers):
@@ -139,7 +142,9 @@ class TubeNmpc:
         for name in self.settings.solvers:
             sol = ca.nlpsol(f"fhocp_{name}", name, self.fhocp.nlp, _solver_options(name, self.fhocp, self.settings))
             timeout = self.settings.fatrop_timeout_s if name == "fatrop" else 0.0
-            self._solvers[name] = WatchdogSolver(sol, timeout) if timeout > 0 else sol
+            fh = self.fhocp
+            bounds = dict(lbx=fh.lbx, ubx=fh.ubx, lbg=fh.lbg, ubg=fh.ubg)  # constant: kept by the worker
+            self._solvers[name] = WatchdogSolver(sol, timeout, fixed_args=bounds) if timeout > 0 else sol
         self.build_seconds = time.perf_counter() - t0
         self.target: Target | None = None
         self.setpoint_status = "none"
@@ -208,7 +213,7 @@ class TubeNmpc:
         solver = self._solvers[name]
         try:
             if isinstance(solver, WatchdogSolver):
-                res, st = solver(x0=z0, p=p, lbx=fh.lbx, ubx=fh.ubx, lbg=fh.lbg, ubg=fh.ubg)
+                res, st = solver(x0=z0, p=p)  # the bounds were handed to the worker once
                 if res is None:
                     return None, (name, st["return_status"], False, math.inf), 0, math.nan
             else:
@@ -221,7 +226,7 @@ class TubeNmpc:
         z = np.asarray(res["x"], float).ravel()
         xs, us = fh.unpack(z)
         plan = self._resimulate(xs[0], us, target)
-        viol, where = fh.violation(fh.pack(plan.xs, plan.us), p)
+        viol, where = fh.violation(fh.pack(plan.xs, plan.us), p, evaluator=self.settings.check_evaluator)
         accepted = ok and np.all(np.isfinite(z)) and viol <= self.settings.check_tol
         attempt = (name, str(st.get("return_status", "")), bool(accepted), float(viol) if where else 0.0)
         return (plan if accepted else None), attempt, it, float(res["f"])
@@ -232,7 +237,8 @@ class TubeNmpc:
         if "fatrop" not in names:
             return names
         fh = self.fhocp
-        viol, _ = fh.violation(fh.pack(guess.xs, guess.us), fh.params(x_hat, target))
+        viol, _ = fh.violation(fh.pack(guess.xs, guess.us), fh.params(x_hat, target),
+                               evaluator=self.settings.check_evaluator)
         if viol <= self.settings.fatrop_guess_tol:
             return names
         rest = tuple(n for n in names if n != "fatrop")

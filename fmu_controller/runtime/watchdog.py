@@ -4,8 +4,9 @@ FATROP 1.1.8 (as shipped in CasADi 3.8.2) was observed to never return on some F
 (restoration phase / diverging first steps), and it has no wall-time option; a CasADi call cannot
 be interrupted from Python. The worker holds the already-built solver (inherited by fork, nothing
 is pickled but the numeric arguments and results); if it does not answer within ``timeout_s`` it
-is killed, the call reports a timeout, and a fresh worker is forked on the next call. Cost per
-call: one pipe round trip of a few hundred floats (tens of microseconds).
+is killed, the call reports a timeout, and a fresh worker is forked on the next call. Arguments
+that never change (the bounds) are handed over once at fork time; each call ships only the
+initial guess and the parameters. Measured cost per call: about 1 ms on the 2-core machine (N = 10).
 """
 from __future__ import annotations
 
@@ -17,14 +18,14 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 
-def _serve(solver, conn) -> None:  # pragma: no cover - runs in the child process
+def _serve(solver, fixed_args, conn) -> None:  # pragma: no cover - runs in the child process
     while True:
         try:
             args = conn.recv()
         except (EOFError, OSError):
             return
         try:
-            res = solver(**args)
+            res = solver(**fixed_args, **args)
             st = solver.stats()
             out = {"x": np.asarray(res["x"], float).ravel(), "f": float(res["f"])}
             stats = {"success": bool(st.get("success", False)), "return_status": str(st.get("return_status", "")),
@@ -35,8 +36,11 @@ def _serve(solver, conn) -> None:  # pragma: no cover - runs in the child proces
 
 
 class WatchdogSolver:
-    def __init__(self, solver, timeout_s: float) -> None:
+    def __init__(self, solver, timeout_s: float, fixed_args: dict | None = None) -> None:
+        """``fixed_args``: solver arguments that never change (e.g. the bounds), held by the
+        worker so that each call only ships what does change."""
         self.solver, self.timeout_s = solver, float(timeout_s)
+        self.fixed_args = {k: np.asarray(v, float) for k, v in (fixed_args or {}).items()}
         self.kills = 0
         self._proc = None
         self._conn = None
@@ -45,7 +49,7 @@ class WatchdogSolver:
     def _start(self) -> None:
         ctx = mp.get_context("fork")
         parent, child = ctx.Pipe()
-        proc = ctx.Process(target=_serve, args=(self.solver, child), daemon=True)
+        proc = ctx.Process(target=_serve, args=(self.solver, self.fixed_args, child), daemon=True)
         proc.start()
         child.close()
         self._proc, self._conn = proc, parent
