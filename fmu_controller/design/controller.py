@@ -35,7 +35,7 @@ from fmu_controller.design.exceptions import DesignInfeasible
 from fmu_controller.design.model import DisturbanceSets, LureModel, Scaling, check_stabilisable
 from fmu_controller.design.results import ObserverDesign, TubeDesign
 from fmu_controller.design.sdp import SdpLog, psd, solve_and_accept, value
-from fmu_controller.design.search import Candidate, h_schedule, parameters_update, search_gamma
+from fmu_controller.design.search import Candidate, search_h_gamma
 from fmu_controller.design.sector import v_bar_vector
 from fmu_controller.design.settings import TubeSettings
 
@@ -141,33 +141,13 @@ def design_tube(model: LureModel, sets: DisturbanceSets, observer: ObserverDesig
     sdp_log = SdpLog()
     srch = settings.search
     t0 = time.perf_counter()
-    best, last_h, last_g = None, None, None
 
     def budget():
         return sdp_log.count < srch.max_sdp
 
-    if srch.strategy == "algorithm1":
-        h, g = np.ones(model.nu), 1.0
-        while budget() and h.max() <= srch.h_max + 1e-12:
-            last_h, last_g = h, g
-            best = _solve_point(model, sets, observer, ms, sc, h, g, settings, sdp_log)
-            if best is not None:
-                break
-            h, g = parameters_update(h, g, srch.gamma_max, srch.eps_h, srch.eps_gamma)
-    else:
-        for h in h_schedule(model.nu, srch, model.sigmoid):
-            if not budget():
-                break
-            last_h = h
-
-            def ev(g, h=h):
-                nonlocal last_g
-                last_g = g
-                return _solve_point(model, sets, observer, ms, sc, h, g, settings, sdp_log)
-
-            best = search_gamma(ev, srch, budget)
-            if best is not None:
-                break
+    best, last_h, last_g, _ = search_h_gamma(
+        lambda h, g: _solve_point(model, sets, observer, ms, sc, h, g, settings, sdp_log),
+        model.nu, srch, model.sigmoid, budget)
     seconds = time.perf_counter() - t0
     if best is None:
         raise DesignInfeasible("tube (Step 1f)", "tube.dissipation/locality", last_h, last_g, sdp_log.count)

@@ -39,7 +39,7 @@ from fmu_controller.design.exceptions import DesignInfeasible
 from fmu_controller.design.model import DisturbanceSets, LureModel, Scaling, check_detectable
 from fmu_controller.design.results import ObserverDesign
 from fmu_controller.design.sdp import SdpLog, psd, solve_and_accept, value
-from fmu_controller.design.search import Candidate, h_schedule, parameters_update, search_gamma
+from fmu_controller.design.search import Candidate, search_h_gamma
 from fmu_controller.design.sector import v_bar_vector
 from fmu_controller.design.settings import ObserverSettings
 
@@ -178,37 +178,15 @@ def design_observer(model: LureModel, sets: DisturbanceSets, settings: ObserverS
     sdp_log = SdpLog()
     t0 = time.perf_counter()
     srch = settings.search
-    last_h, last_g = None, None
-    best = None
 
     def budget():
         return sdp_log.count < srch.max_sdp
 
-    if srch.strategy == "algorithm1":
-        h, g = np.ones(model.nu), 1.0
-        while budget() and h.max() <= srch.h_max + 1e-12:
-            last_h, last_g = h, g
-            best = _evaluate(model, sets, ms, ss, sc, h, g, settings, sdp_log)
-            if best is not None:
-                break
-            h, g = parameters_update(h, g, srch.gamma_max, srch.eps_h, srch.eps_gamma)
-    else:
-        for h in h_schedule(model.nu, srch, model.sigmoid):
-            if not budget():
-                break
-            last_h = h
-
-            def ev(g, h=h):
-                nonlocal last_g
-                last_g = g
-                return _evaluate(model, sets, ms, ss, sc, h, g, settings, sdp_log)
-
-            coll: list = []
-            best = search_gamma(ev, srch, budget, coll)
-            if best is not None:
-                if candidates is not None:
-                    candidates.extend(c.result[0] for c in sorted(coll, key=lambda c: c.objective))
-                break
+    best, last_h, last_g, coll = search_h_gamma(
+        lambda h, g: _evaluate(model, sets, ms, ss, sc, h, g, settings, sdp_log),
+        model.nu, srch, model.sigmoid, budget)
+    if best is not None and candidates is not None:
+        candidates.extend(c.result[0] for c in sorted(coll, key=lambda c: c.objective))
     seconds = time.perf_counter() - t0
     if best is None:
         raise DesignInfeasible("observer (Steps 2-4)", "observer.dissipation/locality", last_h, last_g,

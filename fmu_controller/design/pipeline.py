@@ -26,7 +26,6 @@ Timing of every stage is recorded. Raises the design's typed errors (exceptions.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
@@ -37,7 +36,7 @@ from fmu_controller.design import certificates as cert
 from fmu_controller.design.exceptions import DesignInfeasible, DesignInputError
 from fmu_controller.design.model import check_detectable, check_stabilisable
 from fmu_controller.design.results import ObserverDesign, TerminalDesign, TubeDesign
-from fmu_controller.design.settings import (ObserverSettings, SdpSettings, SearchSettings, TubeSettings,
+from fmu_controller.design.settings import (ObserverSettings, SdpSettings, TubeSettings,
                                             _num, _require, from_mapping)
 from fmu_controller.design.setpoints import SetpointAnalysis, analyse_setpoints
 from fmu_controller.design.support import tightened_bounds, tightening

@@ -93,3 +93,39 @@ def search_gamma(evaluate: Callable[[float], Candidate | None], s: SearchSetting
     if collect is not None:
         collect.extend(good)
     return min(good, key=lambda c: c.objective)
+
+
+def search_h_gamma(evaluate: Callable[[np.ndarray, float], Candidate | None], nu: int, s: SearchSettings,
+                   sigmoid: Any, budget: Callable[[], bool]) -> tuple[Candidate | None, Any, Any, list]:
+    """The (H, gamma) search shared by the observer and the tube design.
+
+    ``s.strategy == "algorithm1"``: the paper's Algorithm 1 (uniform increments, parameters_update);
+    otherwise the H schedule of :func:`h_schedule` with :func:`search_gamma` over each H.
+    Returns (best candidate or None, last H tried, last gamma tried, the certified candidates
+    evaluated at the H that succeeded (grid strategy only)).
+    """
+    last_h, last_g = None, None
+    if s.strategy == "algorithm1":
+        h, g = np.ones(nu), 1.0
+        while budget() and h.max() <= s.h_max + 1e-12:
+            last_h, last_g = h, g
+            best = evaluate(h, g)
+            if best is not None:
+                return best, last_h, last_g, []
+            h, g = parameters_update(h, g, s.gamma_max, s.eps_h, s.eps_gamma)
+        return None, last_h, last_g, []
+    for h in h_schedule(nu, s, sigmoid):
+        if not budget():
+            break
+        last_h = h
+
+        def ev(g, h=h):
+            nonlocal last_g
+            last_g = g
+            return evaluate(h, g)
+
+        coll: list = []
+        best = search_gamma(ev, s, budget, coll)
+        if best is not None:
+            return best, last_h, last_g, coll
+    return None, last_h, last_g, []

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fmu_controller.design import certificates as cert
-from fmu_controller.design.results import CERT_TOL, ObserverDesign, TerminalDesign, TubeDesign
+from fmu_controller.design.results import ObserverDesign, TerminalDesign, TubeDesign
 from fmu_controller.design.sampling import (SampledCheck, closed_loop_invariance, ellipsoid_samples,
                                             observer_one_step, tube_one_step)
 from fmu_controller.design.sector import v_bar_vector
