@@ -13,7 +13,7 @@ and one JSON document (``--out F.json`` also writes it). Checks the issue's acce
 (ours feasible, admissible setpoints cover pH 7.0-8.0, output tube narrower than sequential) and
 exits 1 if it fails.
 
-    /work/venv/bin/python tests/benchmarks/bench_design_disturbance.py [--model PATH] [--out F.json]
+    python tests/benchmarks/bench_design_disturbance.py [--model PATH] [--out F.json]
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Identification benchmarks (prints its figures; not part of the test suite).
 
-  /work/venv/bin/python tests/benchmarks/bench_identify.py [--parts time,neurons,knobs] [--out F.json]
+  python tests/benchmarks/bench_identify.py [--parts time,neurons,knobs] [--out F.json]
 
 - time:    training time of the default model (8 states, 5 tanh neurons, cascade, learned
            centre, 3 starts, 2000 iterations max per start), target <= 15 min on 2 cores

@@ -5,7 +5,7 @@ Data, first available: the design artefact's ``controller_data`` (fmu_controller
 ph_design.json, certified), else a hand-made UNCERTIFIED ControllerData on the identified model
 (ph_model.json), else the certified synthetic case. Prints the figures and writes JSON.
 
-    /work/venv/bin/python tests/benchmarks/bench_nmpc.py [--data design|model|synthetic]
+    python tests/benchmarks/bench_nmpc.py [--data design|model|synthetic]
         [--steps 200] [--horizons 3,10,30] [--seed 0] [--out nmpc_bench.json]
 """
 from __future__ import annotations

@@ -3,7 +3,7 @@ design with all local cores (target: at most 5 minutes on 2 cores), and optional
 in one process to show the speed-up and that the results are identical. Prints the time, the
 feasible fractions and the inclusion checks.
 
-    /work/venv/bin/python tests/benchmarks/bench_roa.py [--grid 20] [--workers 0] [--compare-serial]
+    python tests/benchmarks/bench_roa.py [--grid 20] [--workers 0] [--compare-serial]
 """
 from __future__ import annotations
 

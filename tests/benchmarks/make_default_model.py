@@ -6,7 +6,7 @@ cascade mask with 6 linear states, learned centre, 3 starts, diagnostics over th
 [12.5, 17] ml/s, selection on validation fit
 among single-monotone-branch models). Prints the training time and the metrics.
 
-    /work/venv/bin/python tests/benchmarks/make_default_model.py [--out PATH] [--starts K]
+    python tests/benchmarks/make_default_model.py [--out PATH] [--starts K]
 """
 from __future__ import annotations
 

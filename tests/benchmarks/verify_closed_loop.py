@@ -6,7 +6,7 @@ a feasible start (fmu_controller.analysis.closed_loop_check, which reuses the ru
 closed loop fmu_controller.runtime.bench.closed_loop). Prints the figures; exit 1 on any
 violation.
 
-    /work/venv/bin/python tests/benchmarks/verify_closed_loop.py [--seeds 100] [--steps 100]
+    python tests/benchmarks/verify_closed_loop.py [--seeds 100] [--steps 100]
         [--switch-every 25] [--grid 20] [--design F] [--out verify.json]
 """
 from __future__ import annotations
