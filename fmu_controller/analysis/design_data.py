@@ -1,8 +1,7 @@
 """Load a design artefact (schema ``rnnmpc.design`` v1) for the runtime, cvxpy-free.
 
-``fmu_controller.design.artefact.controller_data_dict`` does the same conversion, but it lives
-in the design package (the only place allowed to import cvxpy, SPEC §2); importing it today
-does not pull in cvxpy, but nothing guarantees that stays so. This module only uses the
+The conversion ``controller_data_dict`` lives here, outside the design package (the only
+place allowed to import cvxpy, SPEC §2), and the design package re-exports it. This module only uses the
 generic envelope checks of :mod:`fmu_controller.artefact` (schema, version, content hash) and
 builds :class:`fmu_controller.runtime.data.ControllerData` from the ``controller_data``
 section with ``design_sha256`` = the artefact's ``content_sha256`` (as controller_data_dict).
@@ -38,7 +37,8 @@ def _validate(doc: dict) -> None:
 
 
 def controller_data_dict(doc: dict) -> dict:
-    """``controller_data`` with design_sha256 filled in (same result as the design package's)."""
+    """The ``controller_data`` section with design_sha256 filled in, ready for
+    ``fmu_controller.runtime.data.ControllerData.from_dict``."""
     d = dict(doc["controller_data"])
     d["design_sha256"] = doc[HASH_KEY]
     d["static_y_certified"] = tuple(d.get("static_y_certified") or ())

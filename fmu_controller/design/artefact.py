@@ -33,6 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fmu_controller.analysis.design_data import controller_data_dict  # the one conversion, cvxpy-free
 from fmu_controller.artefact import load_artefact, make_artefact, provenance, write_artefact
 from fmu_controller.design.exceptions import DesignInputError
 from fmu_controller.design.model import DisturbanceSets, LureModel
@@ -182,15 +183,6 @@ def load_design(path: str | Path) -> LoadedDesign:
     """Load and check (schema, version, content_sha256, shapes); InputError on any failure."""
     doc = load_artefact(path, SCHEMA, (SCHEMA_VERSION,), _validate)
     return _objects(doc)
-
-
-def controller_data_dict(doc: dict) -> dict:
-    """The ``controller_data`` section with design_sha256 filled in, ready for
-    ``fmu_controller.runtime.data.ControllerData.from_dict``."""
-    d = dict(doc["controller_data"])
-    d["design_sha256"] = doc["content_sha256"]
-    d["static_y_certified"] = tuple(d.get("static_y_certified") or ())
-    return d
 
 
 __all__ = ["SCHEMA", "SCHEMA_VERSION", "design_document", "save_design", "load_design", "LoadedDesign",
