@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from fmu_controller.analysis.design_data import DEFAULT_DESIGN
+from fmu_controller.runtime.design_data import DEFAULT_DESIGN
 from fmu_controller.cli import main
 
 pytestmark = pytest.mark.skipif(not DEFAULT_DESIGN.exists(), reason="no shipped design artefact")
@@ -57,7 +57,7 @@ def test_small_run_writes_spec_keys(tmp_path, capsys, monkeypatch):
 
 def test_closed_loop_verification_small():
     from fmu_controller.analysis.closed_loop_check import VerifySettings, verify_closed_loop
-    from fmu_controller.analysis.design_data import load_design_for_runtime
+    from fmu_controller.runtime.design_data import load_design_for_runtime
     from fmu_controller.analysis.roa import RoaSettings, run_roa
     design = load_design_for_runtime()
     roa = run_roa(design.data, RoaSettings(grid=6, horizons=(10,), workers=1))

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from fmu_controller.analysis.design_data import DEFAULT_DESIGN, load_design_for_runtime
+from fmu_controller.runtime.design_data import DEFAULT_DESIGN, load_design_for_runtime
 from fmu_controller.analysis.roa import RoaSettings, build_tasks, run_roa
 from fmu_controller.cli import main
 from fmu_controller.errors import InputError
@@ -30,7 +30,7 @@ def roa4(design):
 
 
 def test_loader_imports_no_cvxpy():
-    code = ("import sys; from fmu_controller.analysis.design_data import load_design_for_runtime; "
+    code = ("import sys; from fmu_controller.runtime.design_data import load_design_for_runtime; "
             "import fmu_controller.analysis.roa, fmu_controller.cli.roa_cmd; "
             "d = load_design_for_runtime(); assert d.data.certified; "
             "assert 'cvxpy' not in sys.modules, 'cvxpy imported'")

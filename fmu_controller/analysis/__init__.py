@@ -1,10 +1,12 @@
-"""Analyses on a finished design (issue 5): region of attraction (the paper's Fig. 2) and the
-cvxpy-free design loader they share with the CLI.
+"""Analyses on a finished design: region of attraction (the paper's Fig. 2) and the
+matched-model closed-loop verification.
 
 Modules:
-- design_data  load a design artefact's ``controller_data`` for the runtime WITHOUT importing
-               fmu_controller.design (which may pull in cvxpy); default design path
-- roa          grid of (initial steady state y_bar0, setpoint y_bar): static-law certificate
-               test and FHOCP feasibility at k = 0 for N = 3 / 10, over local processes or Dask
-- roa_plot     the PNG of Fig. 2 (overlaid regions, axes y_bar vs y_bar0)
+- roa                grid of (initial steady state y_bar0, setpoint y_bar): static-law certificate
+                     test and FHOCP feasibility at k = 0 for N = 3 / 10, over local processes or Dask
+- roa_plot           the PNG of Fig. 2 (overlaid regions, axes y_bar vs y_bar0)
+- closed_loop_check  many seeded closed loops with the RNN as plant, disturbances at the design
+                     bounds: constraint, tube and observer-set violations
+
+The design loader shared with the CLI is :mod:`fmu_controller.runtime.design_data` (cvxpy-free).
 """

@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fmu_controller.analysis.design_data import controller_data_dict  # the one conversion, cvxpy-free
+from fmu_controller.runtime.design_data import controller_data_dict  # the one conversion, cvxpy-free
 from fmu_controller.artefact import load_artefact, make_artefact, provenance, write_artefact
 from fmu_controller.design.exceptions import DesignInputError
 from fmu_controller.design.model import DisturbanceSets, LureModel

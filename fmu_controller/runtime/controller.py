@@ -1,13 +1,29 @@
 """Output-feedback controller in physical units: observer (eq:observer_dynamics) + tube NMPC
 (eq:control_law_tube) or the static law (eq:control_law_tracking). The FMU adapter calls this.
 
-Step convention (the paper's discrete time, SPEC §3.3): :meth:`OutputFeedbackController.step`
-(y_k, y_ref) computes u_k from x_hat(k) (which used y up to k-1), then updates the observer
-with (u_k, y_k) to x_hat(k+1). Returned tubes (physical units):
+Step convention (the paper's discrete time, no added delay, no direct feedthrough): the paper's
+u_k = kappa(x_hat(k)) does not depend on y_k, because x_hat(k) used y up to k-1. Hence
+
+- :meth:`OutputFeedbackController.control` (y_ref) computes u_k from x_hat(k); a setpoint given
+  here is requested first, so the y_ref set before an FMU's doStep(t_k) is the setpoint of
+  u_{k+1} (the FMU calls control() after observe() inside doStep, and once when
+  initialisation ends for u_0);
+- :meth:`~OutputFeedbackController.observe` (y_k) moves the estimate x_hat(k) -> x_hat(k+1)
+  with the u_k of the last control() and the measurement y_k;
+- :meth:`~OutputFeedbackController.step` (y_k, y_ref) = control(y_ref) then observe(y_k), for
+  loops run on Python objects.
+
+Returned tubes (physical units):
     u in u~(k) (+) K E(P_c/gamma_c),   y in C x~(k) (+) C(E(P_c/gamma_c) (+) E(P_o/gamma_o)).
 Bad values never raise: a NaN/inf measurement skips the observer update (flag
-``measurement_invalid``); a NaN/inf or inadmissible setpoint keeps the last admissible one
-(flag ``setpoint_inadmissible``).
+``measurement_invalid`` on the StepResult of step(), status of observe()'s result); a NaN/inf
+or inadmissible setpoint keeps the last admissible one (flag ``setpoint_inadmissible``).
+
+State: :meth:`~OutputFeedbackController.get_state` returns a JSON-safe snapshot (observer
+estimate, last input, plan, targets, requested setpoint, counters; never solver objects) and
+:meth:`~OutputFeedbackController.set_state` restores it, so that a restored controller
+continues bit for bit as the original would. :meth:`~OutputFeedbackController.close` releases
+the solvers (idempotent); afterwards control() raises :class:`ControllerClosed`.
 """
 from __future__ import annotations
 
@@ -17,15 +33,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fmu_controller.errors import InputError
+from fmu_controller.errors import InputError, RuntimeFailure
 from fmu_controller.runtime import status as S
 from fmu_controller.runtime.data import ControllerData
-from fmu_controller.runtime.nmpc import NmpcSettings, TubeNmpc
-from fmu_controller.runtime.observer import Observer
-from fmu_controller.runtime.setpoint import SetpointResolver
+from fmu_controller.runtime.nmpc import ControllerClosed, NmpcSettings, TubeNmpc
+from fmu_controller.runtime.observer import ObserverUpdate, Observer
+from fmu_controller.runtime.setpoint import SetpointResolver, Target
+from fmu_controller.runtime.state import decode_array, encode_array, require
 from fmu_controller.runtime.static_law import StaticLaw
 
 log = logging.getLogger(__name__)
+
+__all__ = ["ControllerClosed", "ControllerSettings", "ControllerUsageError", "OutputFeedbackController",
+           "StepResult"]
+
+
+class ControllerUsageError(RuntimeFailure):
+    """Calls out of sequence (observe() without a preceding control())."""
 
 MODES = ("tube_nmpc", "static")
 
@@ -73,10 +97,14 @@ class StepResult:
     solve_time_s: float
     solver_failures: int        # cumulative fallback steps
     certified: bool             # design certified and this step inside its guarantees
-    y_ref: np.ndarray           # setpoint being tracked, physical
+    y_ref: np.ndarray           # requested setpoint (last admissible request), physical
+    y_target: np.ndarray        # target tracked now (intermediate target or the request), physical
+    target_status: str          # status.TARGET_* : how y_target relates to y_ref
 
 
 class OutputFeedbackController:
+    """Observer + tube NMPC / static law in physical units (module docstring)."""
+
     def __init__(self, data: ControllerData, settings: ControllerSettings | None = None,
                  y_ref0=None, x_hat0=None) -> None:
         self.data = data
@@ -85,8 +113,10 @@ class OutputFeedbackController:
         self.nmpc = TubeNmpc(data, self.settings.nmpc, self.resolver) if self.settings.mode == "tube_nmpc" else None
         self.static = StaticLaw(data, self.resolver)
         self.observer = Observer(data, invalid_measurement=self.settings.invalid_measurement)
-        self._requested = None
+        self._requested = None        # last requested setpoint (physical, tuple), admissible or not
         self._setpoint_flag = ""
+        self._u_last: np.ndarray | None = None   # u_k of the last control() (normalised), for observe()
+        self._closed = False
         if y_ref0 is not None:
             self._request(y_ref0)
         if x_hat0 is not None:
@@ -113,8 +143,22 @@ class OutputFeedbackController:
             ok = self.static.set_setpoint(y_n)
             self._setpoint_flag = "" if ok else self.static.setpoint_message
 
+    def _targets(self) -> tuple[Target | None, Target | None, str]:
+        """(request, tracked target, target status)."""
+        if self.nmpc is None:
+            t = self.static.target
+            return t, t, S.TARGET_REQUEST if t is not None else S.TARGET_NONE
+        req = self.nmpc.target
+        tracked = self.nmpc.plan.target if self.nmpc.plan is not None else req
+        if req is None:
+            return None, None, S.TARGET_NONE
+        return req, tracked, S.TARGET_REQUEST if tracked is req else S.TARGET_GOVERNED
+
     # one sample -------------------------------------------------------------------------------
-    def step(self, y_phys, y_ref_phys=None) -> StepResult:
+    def control(self, y_ref_phys=None) -> StepResult:
+        """u_k from x_hat(k) (no observer update); ``y_ref_phys`` is requested first."""
+        if self._closed:
+            raise ControllerClosed("OutputFeedbackController: control() after close()")
         d, nm = self.data, self.data.model.normalisation
         if y_ref_phys is not None:
             self._request(y_ref_phys)
@@ -129,16 +173,15 @@ class OutputFeedbackController:
             clipped, failures = r.clipped, self.nmpc.failures
             if r.message:
                 msgs.append(r.message)
-            target = self.nmpc.target
             certified = d.certified and status in (S.OPTIMAL, S.OPTIMAL_SECOND, S.SETPOINT_PENDING)
         else:
             res = self.static.control(x_hat)
-            target = self.static.target
             status, solver, t_s, failures = S.STATIC, "", 0.0, 0
             if res is None:
                 status, u_n = S.NO_SETPOINT, np.clip(np.zeros(d.model.m), d.u_min, d.u_max)
                 u_nom, x_nom, clipped, certified = u_n.copy(), x_hat.copy(), False, False
             else:
+                target = self.static.target
                 u_n, clipped = res.u, res.clipped
                 u_nom, x_nom = target.u_bar.copy(), target.x_bar.copy()
                 if not res.certified:
@@ -148,20 +191,103 @@ class OutputFeedbackController:
                 certified = d.certified and res.certified and res.in_region
         if clipped:
             flags.append(S.FLAG_INPUT_CLIPPED)
-        upd = self.observer.update(u_n, nm.y_to_model(np.asarray(y_phys, float).reshape(-1)))
-        if not upd.ok:
-            flags.append(S.FLAG_MEASUREMENT_INVALID)
-            msgs.append(upd.message)
-            certified = False
+        self._u_last = np.asarray(u_n, float).reshape(-1).copy()
+        req, tracked, t_status = self._targets()
         y_nom_n = d.model.C @ x_nom
-        phys_u = lambda a: np.asarray(nm.u_to_physical(a), float).reshape(-1)  # noqa: E731
-        phys_y = lambda a: np.asarray(nm.y_to_physical(a), float).reshape(-1)  # noqa: E731
         su, sy = np.asarray(nm.u_scale), np.asarray(nm.y_scale)
+        nan_y = np.full(d.model.p, np.nan)
         return StepResult(
-            u=phys_u(u_n), u_nominal=phys_u(u_nom), y_nominal=phys_y(y_nom_n),
-            u_tube_lower=phys_u(u_nom) - su * d.u_tube_half, u_tube_upper=phys_u(u_nom) + su * d.u_tube_half,
-            y_tube_lower=phys_y(y_nom_n) - sy * d.y_tube_half, y_tube_upper=phys_y(y_nom_n) + sy * d.y_tube_half,
+            u=self._phys_u(u_n), u_nominal=self._phys_u(u_nom), y_nominal=self._phys_y(y_nom_n),
+            u_tube_lower=self._phys_u(u_nom) - su * d.u_tube_half,
+            u_tube_upper=self._phys_u(u_nom) + su * d.u_tube_half,
+            y_tube_lower=self._phys_y(y_nom_n) - sy * d.y_tube_half,
+            y_tube_upper=self._phys_y(y_nom_n) + sy * d.y_tube_half,
             x_hat=x_hat, x_nominal=np.asarray(x_nom, float).copy(), status=status, code=S.CODES[status],
             flags=tuple(flags), message="; ".join(m for m in msgs if m), solver=solver, solve_time_s=float(t_s),
             solver_failures=int(failures), certified=bool(certified),
-            y_ref=phys_y(target.y_bar) if target is not None else np.full(d.model.p, np.nan))
+            y_ref=self._phys_y(req.y_bar) if req is not None else nan_y,
+            y_target=self._phys_y(tracked.y_bar) if tracked is not None else nan_y.copy(),
+            target_status=t_status)
+
+    def observe(self, y_phys) -> ObserverUpdate:
+        """x_hat(k) -> x_hat(k+1) with the u_k of the last :meth:`control` and y_k (physical).
+        An invalid y is not an exception: the result's status says ``measurement_invalid``."""
+        if self._closed:
+            raise ControllerClosed("OutputFeedbackController: observe() after close()")
+        if self._u_last is None:
+            raise ControllerUsageError("OutputFeedbackController: observe() before any control()")
+        y = np.asarray(y_phys, float).reshape(-1)
+        with np.errstate(invalid="ignore"):
+            y_n = self.data.model.normalisation.y_to_model(y)
+        upd = self.observer.update(self._u_last, y_n)
+        self._u_last = None
+        return upd
+
+    def step(self, y_phys, y_ref_phys=None) -> StepResult:
+        """control(y_ref) then observe(y): u_k, and x_hat moved to k+1 (module docstring)."""
+        r = self.control(y_ref_phys)
+        upd = self.observe(y_phys)
+        if upd.ok:
+            return r
+        return dataclasses.replace(r, flags=r.flags + (S.FLAG_MEASUREMENT_INVALID,), certified=False,
+                                   message="; ".join(m for m in (r.message, upd.message) if m))
+
+    def _phys_u(self, a) -> np.ndarray:
+        return np.asarray(self.data.model.normalisation.u_to_physical(a), float).reshape(-1)
+
+    def _phys_y(self, a) -> np.ndarray:
+        return np.asarray(self.data.model.normalisation.y_to_physical(a), float).reshape(-1)
+
+    # state ------------------------------------------------------------------------------------
+    _STATE_KEYS = ("mode", "design_sha256", "x_hat", "u_last", "requested", "setpoint_flag", "nmpc", "static")
+
+    def get_state(self) -> dict:
+        """JSON-safe snapshot of everything a continued run depends on (module docstring)."""
+        st = self.static
+        return {"mode": self.settings.mode, "design_sha256": self.data.design_sha256,
+                "x_hat": encode_array(self.observer.x_hat),
+                "u_last": None if self._u_last is None else encode_array(self._u_last),
+                "requested": None if self._requested is None else encode_array(self._requested),
+                "setpoint_flag": self._setpoint_flag,
+                "nmpc": None if self.nmpc is None else self.nmpc.get_state(),
+                "static": {"target": None if st.target is None else st.target.to_state(),
+                           "setpoint_status": st.setpoint_status, "setpoint_message": st.setpoint_message}}
+
+    def set_state(self, d: dict) -> None:
+        """Restore a :meth:`get_state` snapshot of a controller with the same design and mode.
+        A malformed snapshot raises InputError and leaves the controller unchanged."""
+        if self._closed:
+            raise ControllerClosed("OutputFeedbackController: set_state() after close()")
+        require(d, self._STATE_KEYS, "controller state")
+        if d["mode"] != self.settings.mode or d["design_sha256"] != self.data.design_sha256:
+            raise InputError("controller state: made by a controller with another mode or design "
+                             f"({d['mode']!r}, {d['design_sha256']!r})")
+        mdl = self.data.model
+        x_hat = decode_array(d["x_hat"], (mdl.n,), "controller state.x_hat")
+        if not np.all(np.isfinite(x_hat)):
+            raise InputError("controller state.x_hat: non-finite entries")
+        u_last = None if d["u_last"] is None else decode_array(d["u_last"], (mdl.m,), "controller state.u_last")
+        requested = None if d["requested"] is None else tuple(
+            decode_array(d["requested"], (mdl.p,), "controller state.requested").tolist())
+        sd = require(d["static"], ("target", "setpoint_status", "setpoint_message"), "controller state.static")
+        s_target = None if sd["target"] is None else Target.from_state(sd["target"], self.data, "static.target")
+        if (d["nmpc"] is None) != (self.nmpc is None):
+            raise InputError("controller state.nmpc: does not match the controller's mode")
+        if self.nmpc is not None:
+            self.nmpc.set_state(d["nmpc"])   # validates before it changes anything
+        self.observer.reset(x_hat)
+        self._u_last, self._requested, self._setpoint_flag = u_last, requested, str(d["setpoint_flag"])
+        self.static.target = s_target
+        self.static.setpoint_status, self.static.setpoint_message = str(sd["setpoint_status"]), str(
+            sd["setpoint_message"])
+
+    # life cycle -------------------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def close(self) -> None:
+        """Release solvers, CasADi Functions and any worker process (idempotent)."""
+        if self.nmpc is not None:
+            self.nmpc.close()
+        self._closed = True

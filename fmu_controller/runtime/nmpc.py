@@ -45,10 +45,11 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fmu_controller.errors import InputError
+from fmu_controller.errors import InputError, RuntimeFailure
 from fmu_controller.runtime.data import ControllerData, in_ellipsoid
 from fmu_controller.runtime.fhocp import Fhocp
 from fmu_controller.runtime.setpoint import SetpointCheck, SetpointResolver, Target
+from fmu_controller.runtime.state import decode_array, encode_array, require
 from fmu_controller.runtime.watchdog import WatchdogSolver
 from fmu_controller.runtime.status import (FALLBACK, INFEASIBLE, NO_SETPOINT, OPTIMAL, OPTIMAL_SECOND,
                                            SETPOINT_PENDING)
@@ -56,6 +57,10 @@ from fmu_controller.runtime.status import (FALLBACK, INFEASIBLE, NO_SETPOINT, OP
 log = logging.getLogger(__name__)
 
 KNOWN_SOLVERS = ("fatrop", "ipopt")
+
+
+class ControllerClosed(RuntimeFailure):
+    """A controller was used after :meth:`close` released its solvers."""
 
 
 @dataclass(frozen=True)
@@ -146,6 +151,7 @@ class TubeNmpc:
             bounds = dict(lbx=fh.lbx, ubx=fh.ubx, lbg=fh.lbg, ubg=fh.ubg)  # constant: kept by the worker
             self._solvers[name] = WatchdogSolver(sol, timeout, fixed_args=bounds) if timeout > 0 else sol
         self.build_seconds = time.perf_counter() - t0
+        self._closed = False
         self.target: Target | None = None
         self.setpoint_status = "none"
         self.setpoint_message = ""
@@ -256,6 +262,8 @@ class TubeNmpc:
 
     def control(self, x_hat) -> NmpcResult:
         """One step of the tube NMPC at x_hat(k) (normalised); see the module docstring."""
+        if self._closed:
+            raise ControllerClosed("tube NMPC: control() after close()")
         t0 = time.perf_counter()
         d = self.data
         x_hat = np.asarray(x_hat, float).reshape(-1)
@@ -303,11 +311,53 @@ class TubeNmpc:
     def watchdog_kills(self) -> int:
         return sum(s.kills for s in self._solvers.values() if isinstance(s, WatchdogSolver))
 
+    # state ------------------------------------------------------------------------------------
+    _COUNTERS = ("failures", "infeasible_steps", "second_solver_steps", "pending_steps")
+
+    def get_state(self) -> dict:
+        """JSON-safe snapshot of everything a continued run depends on (not the solvers)."""
+        t, pl = self.target, self.plan
+        plan = None if pl is None else {"xs": encode_array(pl.xs), "us": encode_array(pl.us),
+                                        "target": pl.target.to_state()}
+        return {"target": None if t is None else t.to_state(), "plan": plan,
+                "setpoint_status": self.setpoint_status, "setpoint_message": self.setpoint_message,
+                "counters": {k: int(getattr(self, k)) for k in self._COUNTERS}}
+
+    def set_state(self, d: dict) -> None:
+        """Restore :meth:`get_state` (InputError on a malformed snapshot; nothing changes then)."""
+        require(d, ("target", "plan", "setpoint_status", "setpoint_message", "counters"), "nmpc")
+        data, N = self.data, self.settings.horizon
+        target = None if d["target"] is None else Target.from_state(d["target"], data, "nmpc.target")
+        plan = None
+        if d["plan"] is not None:
+            pd = require(d["plan"], ("xs", "us", "target"), "nmpc.plan")
+            pt = Target.from_state(pd["target"], data, "nmpc.plan.target")
+            if target is not None and pd["target"] == d["target"]:
+                pt = target   # the plan ends in the tracked target (same object, as before the snapshot)
+            plan = Plan(decode_array(pd["xs"], (N + 1, data.model.n), "nmpc.plan.xs"),
+                        decode_array(pd["us"], (N, data.model.m), "nmpc.plan.us"), pt)
+        counters = require(d["counters"], self._COUNTERS, "nmpc.counters")
+        self.target, self.plan = target, plan
+        self.setpoint_status, self.setpoint_message = str(d["setpoint_status"]), str(d["setpoint_message"])
+        for k in self._COUNTERS:
+            setattr(self, k, int(counters[k]))
+
+    # life cycle -------------------------------------------------------------------------------
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
     def close(self) -> None:
-        """Stop worker processes (also done at garbage collection)."""
-        for s in self._solvers.values():
+        """Release the solvers, worker processes and CasADi Functions (idempotent). A CasADi
+        Function still alive when an embedding host finalises its interpreter can crash the
+        host, so an FMU calls this at terminate. Afterwards :meth:`control` raises
+        :class:`ControllerClosed`."""
+        for s in getattr(self, "_solvers", {}).values():
             if isinstance(s, WatchdogSolver):
                 s.close()
+        self._solvers = {}
+        self.fhocp = None
+        self._closed = True
 
     def feasible_at(self, x_hat, target: Target) -> bool:
         """Is the FHOCP feasible (some solver accepted) at x_hat for target? (cold start; for

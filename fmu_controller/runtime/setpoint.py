@@ -23,6 +23,7 @@ import numpy as np
 from fmu_controller.errors import InputError
 from fmu_controller.rnn.equilibrium import equilibrium_for_output
 from fmu_controller.runtime.data import ControllerData
+from fmu_controller.runtime.state import decode_array, decode_float, encode_array, encode_float, require
 from fmu_controller.runtime.terminal import gamma_f as terminal_gamma
 
 #: a terminal set with gamma_f below this is treated as empty
@@ -40,6 +41,25 @@ class Target:
     gamma_f: float
     binding: str
     static_certified: bool
+
+
+    def to_state(self) -> dict:
+        """JSON-safe snapshot (fmu_controller.runtime.state)."""
+        return {"y_bar": encode_array(self.y_bar), "x_bar": encode_array(self.x_bar),
+                "u_bar": encode_array(self.u_bar), "v_s": encode_array(self.v_s),
+                "gamma_f": encode_float(self.gamma_f), "binding": str(self.binding),
+                "static_certified": bool(self.static_certified)}
+
+    @staticmethod
+    def from_state(d: dict, data: ControllerData, key: str = "target") -> "Target":
+        require(d, ("y_bar", "x_bar", "u_bar", "v_s", "gamma_f", "binding", "static_certified"), key)
+        mdl = data.model
+        return Target(y_bar=decode_array(d["y_bar"], (mdl.p,), f"{key}.y_bar"),
+                      x_bar=decode_array(d["x_bar"], (mdl.n,), f"{key}.x_bar"),
+                      u_bar=decode_array(d["u_bar"], (mdl.m,), f"{key}.u_bar"),
+                      v_s=decode_array(d["v_s"], (mdl.nv,), f"{key}.v_s"),
+                      gamma_f=decode_float(d["gamma_f"], f"{key}.gamma_f"), binding=str(d["binding"]),
+                      static_certified=bool(d["static_certified"]))
 
 
 @dataclass(frozen=True, eq=False)

@@ -32,3 +32,8 @@ FLAG_SETPOINT_INADMISSIBLE = "setpoint_inadmissible"
 FLAG_STATIC_UNCERTIFIED = "static_uncertified"
 FLAG_INPUT_CLIPPED = "input_clipped"
 FLAG_OUTSIDE_REGION = "outside_region"
+
+# how the tracked target relates to the request (StepResult.target_status)
+TARGET_REQUEST = "request"      # the requested setpoint itself is tracked
+TARGET_GOVERNED = "governed"    # an intermediate admissible target on the way to the request
+TARGET_NONE = "none"            # no admissible setpoint yet

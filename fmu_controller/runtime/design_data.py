@@ -1,10 +1,12 @@
 """Load a design artefact (schema ``rnnmpc.design`` v1) for the runtime, cvxpy-free.
 
-The conversion ``controller_data_dict`` lives here, outside the design package (the only
-place allowed to import cvxpy, SPEC §2), and the design package re-exports it. This module only uses the
-generic envelope checks of :mod:`fmu_controller.artefact` (schema, version, content hash) and
-builds :class:`fmu_controller.runtime.data.ControllerData` from the ``controller_data``
-section with ``design_sha256`` = the artefact's ``content_sha256`` (as controller_data_dict).
+The runtime owns its loader: the controller FMU bundles ``fmu_controller.runtime`` and what it
+imports, and the design package (the only place that imports cvxpy) must not come with it.
+The conversion ``controller_data_dict`` lives here and the design package imports it from here
+(never the reverse). This module only uses the generic envelope checks of
+:mod:`fmu_controller.artefact` (schema, version, content hash) and builds
+:class:`fmu_controller.runtime.data.ControllerData` from the ``controller_data`` section with
+``design_sha256`` = the artefact's ``content_sha256``.
 """
 from __future__ import annotations
 
