@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 from fmu_controller.errors import InputError
 
@@ -33,23 +32,18 @@ def run(args: argparse.Namespace) -> int:
     from fmu_controller.analysis.roa import RoaSettings, run_roa
     from fmu_controller.analysis.roa_plot import plot_roa
     from fmu_controller.cli.progress import Progress
-    from fmu_controller.fileio import ensure_writable, write_text_atomic
+    from fmu_controller.fileio import ensure_folder, ensure_writable, write_text_atomic
 
     if args.grid < 2:
         raise InputError(f"--grid: must be >= 2, got {args.grid}")
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: must be >= 1, got {args.workers}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out}: exists and is not a folder")
-    if not out.parent.exists() and str(out.parent):
-        raise InputError(f"--out {out}: parent folder {out.parent} does not exist")
     settings = RoaSettings(grid=args.grid, workers=args.workers or 0)
     if args.scheduler:
         from fmu_controller.analysis.roa import require_dask
         require_dask()
     design = load_design_for_runtime(args.design)
-    out.mkdir(exist_ok=True)
+    out = ensure_folder(args.out)
     ensure_writable(out / "roa.json")
     progress = (lambda d, t: None) if args.quiet else Progress("roa")
     res = run_roa(design.data, settings, progress=progress, scheduler=args.scheduler)
