@@ -7,18 +7,23 @@ path of ``<out_dir>/<model_identifier>.fmu``. The list of FMUs the project ships
 
 Steps:
 
-1. Stage the project folders into a temporary folder (without ``__pycache__``, ``*.pyc`` and
-   hidden files) and run ``pythonfmu.builder.FmuBuilder.build_FMU`` there
+1. Stage the entry script and exactly the project modules it imports, directly or through
+   other project modules (``bundle_closure``: a static scan of every ``import`` statement,
+   also those inside functions, over the packages named in ``FmuSpec.packages``; each
+   package's ``__init__.py`` comes along), plus the data files of ``FmuSpec.resources``. So
+   the controller FMU carries the runtime and what it imports, never the design, analysis or
+   CLI code. Then run ``pythonfmu.builder.FmuBuilder.build_FMU`` on the stage
    (``needsExecutionTool=false`` by default, so PyFMI-style importers accept the FMU).
 2. Instantiate the slave class in this process from the built FMU's ``resources/`` (as
    pythonfmu's builder does, ``instance_name="dummyInstance"``) and read its getters: these are
-   the exact start values.
+   the exact start values. The same instance gives the variables' units and bounds (its
+   ``declared`` table, see fmu_controller.fmu_shell): they are declared once, in the adapter.
 3. Post-process ``modelDescription.xml``, because pythonfmu 0.7.0 cannot write any of this
    (notes/fmi.md §1.6) and ``fmpy validate`` rejects what it writes:
 
    * ``<UnitDefinitions>`` with ``BaseUnit`` exponents and factors for every unit used
      (ml/s = 1e-6 m3/s, cm = 0.01 m, mol/l = 1000 mol/m3, s, and the dimensionless "pH");
-   * ``unit``, ``min``, ``max``, ``nominal`` on the type elements, from ``FmuSpec.variables``;
+   * ``unit``, ``min``, ``max``, ``nominal`` on the type elements, from the adapter's declarations;
    * Real start values rewritten with ``repr`` (shortest round-trip form; pythonfmu writes
      ``%.16g``, which loses the last bit of about a quarter of all doubles);
    * ``variability="discrete"`` for Integer/Boolean/String variables left ``continuous``
@@ -38,6 +43,7 @@ Steps:
 """
 from __future__ import annotations
 
+import ast
 import importlib.util
 import logging
 import math
@@ -99,28 +105,61 @@ class VarMeta:
 class FmuSpec:
     """One FMU: ``model_identifier`` is the slave class name and the .fmu file stem.
 
-    ``script`` and ``project_folders`` are relative to the source root; a project folder
-    lands in ``resources/<folder name>/``. ``extra_files`` (any paths) land in ``resources/``.
+    ``script`` is relative to the source root; the project modules it imports from
+    ``packages`` are bundled (``bundle_closure``) under ``resources/<package>/``.
+    ``resources`` maps a path inside ``resources/`` (e.g. ``design/design.json``) to a file.
     """
 
     model_identifier: str
     script: str
-    project_folders: tuple[str, ...] = ()
-    variables: Mapping[str, VarMeta] = field(default_factory=dict)
+    packages: tuple[str, ...] = ("fmu_controller", "plant_models")
+    resources: Mapping[str, str] = field(default_factory=dict)
     stop_time: float = 1.0
     step_size: float = 1.0
     start_time: float = 0.0
     direct_feedthrough: bool = False
-    extra_files: tuple[str, ...] = ()
     options: Mapping[str, str] = field(default_factory=lambda: {"needsExecutionTool": "false"})
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "variables", MappingProxyType(dict(self.variables)))
+        object.__setattr__(self, "resources", MappingProxyType({str(k): str(v) for k, v in self.resources.items()}))
         object.__setattr__(self, "options", MappingProxyType(dict(self.options)))
         if not self.model_identifier.isidentifier():
             raise ValueError(f"model_identifier {self.model_identifier!r} is not an identifier")
         if not (self.start_time < self.stop_time and self.step_size > 0):
             raise ValueError("default experiment needs start_time < stop_time and step_size > 0")
+        for dest in self.resources:
+            parts = Path(dest).parts
+            if Path(dest).is_absolute() or ".." in parts or len(parts) < 2:
+                raise ValueError(f"resource destination {dest!r} must be a relative path inside a folder")
+
+
+def bundle_closure(script: Path, root: Path, packages: tuple[str, ...]) -> list[Path]:
+    """Project files (relative to ``root``) that ``script`` needs: every module of ``packages``
+    it imports, directly or transitively, with the ``__init__.py`` of each package on the way.
+    Imports are found statically (``ast``), including those inside functions."""
+    found: set[Path] = set()
+    todo = [Path(script)]
+    while todo:
+        tree = ast.parse(todo.pop().read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            else:
+                continue
+            for name in names:
+                parts = name.split(".")
+                if parts[0] not in packages:
+                    continue
+                for i in range(1, len(parts) + 1):
+                    base = root.joinpath(*parts[:i])
+                    for cand in (base / "__init__.py", base.with_suffix(".py")):
+                        rel = cand.relative_to(root)
+                        if cand.is_file() and rel not in found:
+                            found.add(rel)
+                            todo.append(cand)
+    return sorted(found)
 
 
 def build_fmu(spec: FmuSpec, out_dir: str | os.PathLike, source_root: str | os.PathLike = SOURCE_ROOT) -> Path:
@@ -130,9 +169,9 @@ def build_fmu(spec: FmuSpec, out_dir: str | os.PathLike, source_root: str | os.P
     target = out_dir / f"{spec.model_identifier}.fmu"
     with tempfile.TemporaryDirectory(prefix=f"fmubuild_{spec.model_identifier}_") as tmp_name:
         tmp = Path(tmp_name)
-        built, starts = _pythonfmu_build(spec, root, tmp)
+        built, starts, meta = _pythonfmu_build(spec, root, tmp)
         with zipfile.ZipFile(built) as zf:
-            xml = postprocess_model_description(zf.read("modelDescription.xml"), spec, starts)
+            xml = postprocess_model_description(zf.read("modelDescription.xml"), spec, starts, meta)
         fd, part_name = tempfile.mkstemp(prefix=f".{spec.model_identifier}.", suffix=".fmu", dir=out_dir)
         part = Path(part_name)
         try:
@@ -173,24 +212,30 @@ def validate(fmu: Path, name: str) -> None:
         raise RuntimeFailure(f"{name}.fmu fails fmpy validation: " + "; ".join(problems))
 
 
-def _pythonfmu_build(spec: FmuSpec, root: Path, tmp: Path) -> tuple[Path, dict[str, float]]:
-    """pythonfmu build in ``tmp``; returns the .fmu and the exact Real start values."""
+def _pythonfmu_build(spec: FmuSpec, root: Path, tmp: Path) -> tuple[Path, dict[str, float], dict[str, VarMeta]]:
+    """pythonfmu build in ``tmp``; returns the .fmu, the exact Real start values and the
+    variables' metadata."""
     from pythonfmu.builder import FmuBuilder
 
     stage = tmp / "stage"
     stage.mkdir()
-    for folder in spec.project_folders:
-        src = root / folder
-        if not src.is_dir():
-            raise RuntimeFailure(f"{spec.model_identifier}: project folder {src} does not exist")
-        shutil.copytree(src, stage / folder, ignore=_STAGE_IGNORE)
-    script = stage / spec.script
-    if not script.is_file():
-        if not (root / spec.script).is_file():
-            raise RuntimeFailure(f"{spec.model_identifier}: entry script {root / spec.script} does not exist")
-        script.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(root / spec.script, script)
-    project_files = [stage / f for f in spec.project_folders] + [Path(f) for f in spec.extra_files]
+    src_script = root / spec.script
+    if not src_script.is_file():
+        raise RuntimeFailure(f"{spec.model_identifier}: entry script {src_script} does not exist")
+    script = stage / src_script.name
+    shutil.copy2(src_script, script)
+    files = bundle_closure(src_script, root, spec.packages)
+    for rel in files:
+        if root / rel == src_script:
+            continue
+        (stage / rel).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(root / rel, stage / rel)
+    for dest, src in spec.resources.items():
+        if not Path(src).is_file():
+            raise InputError(f"{src}: resource file for {spec.model_identifier} ({dest}) does not exist")
+        (stage / dest).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(src, stage / dest)
+    project_files = [stage / top for top in sorted({Path(p).parts[0] for p in [*map(str, files), *spec.resources]})]
     saved_path, saved_modules = list(sys.path), set(sys.modules)
     try:
         built = FmuBuilder.build_FMU(script, dest=tmp / "build", project_files=project_files, **spec.options)
@@ -199,7 +244,7 @@ def _pythonfmu_build(spec: FmuSpec, root: Path, tmp: Path) -> tuple[Path, dict[s
             for name in zf.namelist():
                 if name.startswith("resources/"):
                     zf.extract(name, tmp)
-        starts = _exact_real_starts(resources / script.name, spec.model_identifier, resources)
+        starts, meta = _read_build_instance(resources / script.name, spec.model_identifier, resources)
     finally:
         # pythonfmu leaves the script folder on sys.path and the modules it imported from the
         # temporary folders in sys.modules; a later FMU load in this process must not see them
@@ -209,11 +254,13 @@ def _pythonfmu_build(spec: FmuSpec, root: Path, tmp: Path) -> tuple[Path, dict[s
             file = getattr(sys.modules[name], "__file__", None)
             if file and Path(file).resolve().is_relative_to(tmp_root):
                 del sys.modules[name]
-    return Path(built), starts
+    return Path(built), starts, meta
 
 
-def _exact_real_starts(script: Path, class_name: str, resources: Path) -> dict[str, float]:
-    """Real start values as Python floats, read from a build-time instance of the slave."""
+def _read_build_instance(script: Path, class_name: str,
+                         resources: Path) -> tuple[dict[str, float], dict[str, VarMeta]]:
+    """Real start values as Python floats and the declared units and bounds, read from a
+    build-time instance of the slave (the bundled code, not this process's packages)."""
     module_spec = importlib.util.spec_from_file_location(f"_fmubuild_{script.stem}", script)
     module = importlib.util.module_from_spec(module_spec)
     sys.path.insert(0, str(resources))
@@ -223,19 +270,29 @@ def _exact_real_starts(script: Path, class_name: str, resources: Path) -> dict[s
     for vr, var in instance.vars.items():
         if type(var).__name__ == "Real":
             starts[var.name] = instance.get_real([vr])[0]
-    return starts
+    meta = {}
+    for name, var in getattr(instance, "declared", {}).items():
+        try:
+            meta[name] = VarMeta(unit=var.unit, min=var.min, max=var.max, nominal=var.nominal)
+        except ValueError as exc:
+            raise RuntimeFailure(f"{class_name}: variable {name}: {exc}") from None
+    if hasattr(instance, "release"):
+        instance.release()
+    return starts, meta
 
 
 def _num(value: float, integer: bool) -> str:
     return str(int(value)) if integer else repr(float(value))
 
 
-def postprocess_model_description(xml: bytes, spec: FmuSpec, starts: Mapping[str, float]) -> bytes:
-    """Return the completed modelDescription.xml (see the module docstring)."""
+def postprocess_model_description(xml: bytes, spec: FmuSpec, starts: Mapping[str, float],
+                                  meta: Mapping[str, VarMeta]) -> bytes:
+    """Return the completed modelDescription.xml (see the module docstring); ``meta`` gives
+    unit, min, max and nominal per variable name."""
     root = ET.fromstring(xml)
     svs = root.findall("ModelVariables/ScalarVariable")
     by_name = {sv.get("name"): sv for sv in svs}
-    unknown = sorted(set(spec.variables) - set(by_name))
+    unknown = sorted(set(meta) - set(by_name))
     if unknown:
         raise RuntimeFailure(f"{spec.model_identifier}: metadata for unknown variable(s) {', '.join(unknown)}")
     used_units = set()
@@ -250,16 +307,16 @@ def postprocess_model_description(xml: bytes, spec: FmuSpec, starts: Mapping[str
             if name not in starts:
                 raise RuntimeFailure(f"{spec.model_identifier}: no start value read for {name}")
             typ.set("start", repr(float(starts[name])))
-        meta = spec.variables.get(name)
-        if meta is None:
+        m = meta.get(name)
+        if m is None:
             continue
-        if meta.unit is not None:
+        if m.unit is not None:
             if typ.tag != "Real":
                 raise RuntimeFailure(f"{spec.model_identifier}: {name} is {typ.tag}; only Real has a unit")
-            typ.set("unit", meta.unit)
-            used_units.add(meta.unit)
+            typ.set("unit", m.unit)
+            used_units.add(m.unit)
         for attr in ("min", "max", "nominal"):
-            value = getattr(meta, attr)
+            value = getattr(m, attr)
             if value is not None:
                 if typ.tag not in ("Real", "Integer") or (attr == "nominal" and typ.tag != "Real"):
                     raise RuntimeFailure(f"{spec.model_identifier}: {name} ({typ.tag}) cannot have {attr}")

@@ -1,8 +1,10 @@
 """The generic FMU build pipeline (fmu_controller.fmu_build), the FMU catalog, ``rnnmpc build``
-(fmu_controller.cli.build_cmd) and build_fmu.py, on PhPlant.fmu."""
+(fmu_controller.cli.build_cmd) and build_fmu.py, mostly on PhPlant.fmu (the controller and
+RNN plant FMUs have their own test modules)."""
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
@@ -17,8 +19,9 @@ import plant_models  # noqa: F401  (imported before any FMU load)
 from fmu_controller import fmu_build
 from fmu_controller.cli import build_cmd
 from fmu_controller.errors import InputError, RuntimeFailure
-from fmu_controller.fmu_build import FmuSpec, VarMeta, build_fmu, postprocess_model_description
-from fmu_controller.fmu_catalog import FMUS, PH_PLANT
+from fmu_controller.fmu_build import FmuSpec, VarMeta, build_fmu, bundle_closure, postprocess_model_description
+from fmu_controller.fmu_catalog import PH_PLANT, all_specs
+from fmu_controller.runtime.design_data import DEFAULT_DESIGN
 from plant_models.phplant_fmu import PhPlant as PhPlantSlave
 
 pytestmark = pytest.mark.fmu
@@ -71,7 +74,10 @@ def test_model_structure_and_capabilities(md, fmu):
         names = zf.namelist()
         assert zf.read("resources/slavemodule.txt").decode() == "phplant_fmu"
     assert {"binaries/linux64/PhPlant.so", "resources/phplant_fmu.py", "resources/plant_models/ph_plant.py",
-            "resources/plant_models/noise.py"} <= set(names)
+            "resources/plant_models/noise.py", "resources/fmu_controller/fmu_shell.py"} <= set(names)
+    # only what the adapter imports: no RNN, runtime or design code in the pH plant
+    assert not any(n.startswith(("resources/fmu_controller/rnn", "resources/fmu_controller/runtime",
+                                 "resources/fmu_controller/design", "resources/plant_models/datagen")) for n in names)
     assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
     assert "resources/plant_models/phplant_fmu.py" not in names
 
@@ -92,7 +98,7 @@ def test_start_value_needing_17_digits_survives_postprocessing(fmu):
         xml = zf.read("modelDescription.xml")
     slave = PhPlantSlave(instance_name="test")
     starts = {var.name: slave.get_real([vr])[0] for vr, var in slave.vars.items() if type(var).__name__ == "Real"}
-    out = postprocess_model_description(xml, PH_PLANT, {**starts, "u0": tricky})
+    out = postprocess_model_description(xml, PH_PLANT, {**starts, "u0": tricky}, {})
     sv = next(s for s in ET.fromstring(out).iter("ScalarVariable") if s.get("name") == "u0")
     assert float(sv.find("Real").get("start")) == tricky
 
@@ -108,10 +114,28 @@ def test_spec_and_metadata_errors(fmu):
         FmuSpec(model_identifier="Ph-Plant", script="x.py")
     with zipfile.ZipFile(fmu) as zf:
         xml = zf.read("modelDescription.xml")
-    spec = FmuSpec(model_identifier="PhPlant", script="x.py", variables={"nope": VarMeta(unit="s")})
+    spec = FmuSpec(model_identifier="PhPlant", script="x.py")
     with pytest.raises(RuntimeFailure, match="nope"):
-        postprocess_model_description(xml, spec, {})
-    assert [s.model_identifier for s in FMUS] == ["PhPlant"]
+        postprocess_model_description(xml, spec, {}, {"nope": VarMeta(unit="s")})
+    with pytest.raises(ValueError, match="relative path"):
+        FmuSpec(model_identifier="X", script="x.py", resources={"../escape.json": "f"})
+    assert [s.model_identifier for s in all_specs()] == ["TubeNmpc", "PhPlant", "RnnPlant"]
+
+
+def test_bundle_closure_follows_imports_also_inside_functions(tmp_path):
+    pkg = tmp_path / "pkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "sub" / "__init__.py").write_text("from pkg.sub import b\n")
+    (pkg / "a.py").write_text("import os\nfrom pkg.sub import c\n")
+    (pkg / "sub" / "b.py").write_text("")
+    (pkg / "sub" / "c.py").write_text("def f():\n    import pkg.lazy\n")
+    (pkg / "lazy.py").write_text("")
+    (pkg / "unused.py").write_text("")
+    (tmp_path / "entry.py").write_text("import numpy\nfrom pkg import a\n")
+    got = [str(p) for p in bundle_closure(tmp_path / "entry.py", tmp_path, ("pkg",))]
+    assert got == sorted(["pkg/__init__.py", "pkg/a.py", "pkg/sub/__init__.py", "pkg/sub/b.py", "pkg/sub/c.py",
+                          "pkg/lazy.py"])
 
 
 def test_build_leaves_interpreter_clean_and_is_atomic(tmp_path, monkeypatch):
@@ -148,13 +172,34 @@ def test_build_command_missing_design_is_input_error(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
-def test_build_command_builds_with_design_accepted(tmp_path, capsys):
-    design = tmp_path / "design.json"
-    design.write_text("{}")
+def test_build_command_bundles_the_given_design(tmp_path, capsys):
+    design = tmp_path / "my_design.json"
+    design.write_bytes(DEFAULT_DESIGN.read_bytes())
     assert build_cmd.run(parse(["--design", str(design), "--out", str(tmp_path / "a" / "b")])) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines == [str(tmp_path / "a" / "b" / "PhPlant.fmu")]
-    assert validate_fmu(lines[0]) == []
+    assert lines == [str(tmp_path / "a" / "b" / f"{n}.fmu") for n in ("TubeNmpc", "PhPlant", "RnnPlant")]
+    assert all(validate_fmu(line) == [] for line in lines)
+    for line in (lines[0], lines[2]):
+        with zipfile.ZipFile(line) as zf:
+            assert zf.read("resources/design/design.json") == design.read_bytes()
+
+
+@pytest.mark.parametrize("content", ["{}", "not json"])
+def test_build_command_refuses_a_bad_design(tmp_path, content):
+    design = tmp_path / "bad.json"
+    design.write_text(content)
+    with pytest.raises(InputError, match="bad.json"):
+        build_cmd.run(parse(["--design", str(design), "--out", str(tmp_path / "o")]))
+    assert not (tmp_path / "o").exists()
+
+
+def test_build_command_refuses_a_tampered_design(tmp_path):
+    doc = json.loads(DEFAULT_DESIGN.read_text())
+    doc["controller_data"]["gamma_c"] *= 1.01
+    design = tmp_path / "tampered.json"
+    design.write_text(json.dumps(doc))
+    with pytest.raises(InputError, match="tampered.json"):
+        build_cmd.run(parse(["--design", str(design), "--out", str(tmp_path / "o")]))
 
 
 def test_build_fmu_script_exit_codes(tmp_path):
@@ -162,7 +207,7 @@ def test_build_fmu_script_exit_codes(tmp_path):
     ok = subprocess.run([sys.executable, script, "--out", str(tmp_path / "fmus")], cwd=ROOT,
                         capture_output=True, text=True, timeout=300)
     assert ok.returncode == 0, ok.stderr
-    assert ok.stdout.splitlines() == [str(tmp_path / "fmus" / "PhPlant.fmu")]
+    assert ok.stdout.splitlines() == [str(tmp_path / "fmus" / f"{n}.fmu") for n in ("TubeNmpc", "PhPlant", "RnnPlant")]
     assert os.stat(tmp_path / "fmus" / "PhPlant.fmu").st_mode & 0o044  # readable by others
     bad = subprocess.run([sys.executable, script, "--design", str(tmp_path / "nope.json"), "--out", str(tmp_path)],
                          cwd=ROOT, capture_output=True, text=True, timeout=300)

@@ -1,9 +1,11 @@
-"""``rnnmpc build``: build and validate every FMU into ``--out`` (default build/fmus).
+"""``rnnmpc build``: build and validate TubeNmpc.fmu, PhPlant.fmu and RnnPlant.fmu into
+``--out`` (default build/fmus).
 
 The FMUs are listed in fmu_controller.fmu_catalog; each is built by fmu_controller.fmu_build
-(pythonfmu, modelDescription post-processing, fmpy validation). One line per FMU with its path
-goes to stdout. Exit 2 for a missing or unreadable --design or an unusable --out, 3 if a build
-or the validation fails.
+(pythonfmu, modelDescription post-processing, fmpy validation). ``--design`` (default: the
+design shipped in the package) goes into TubeNmpc.fmu and RnnPlant.fmu. One line per FMU with
+its path goes to stdout. Exit 2 for a missing, unreadable, tampered or malformed --design or
+an unusable --out, 3 if a build or the validation fails.
 """
 from __future__ import annotations
 
@@ -14,13 +16,13 @@ from pathlib import Path
 from fmu_controller.errors import InputError
 from fmu_controller.fmu_catalog import build_all
 
-HELP = "build and validate the FMUs (PhPlant.fmu now; TubeNmpc.fmu and RnnPlant.fmu later)"
+HELP = "build and validate TubeNmpc.fmu, PhPlant.fmu and RnnPlant.fmu"
 DEFAULT_OUT = Path("build") / "fmus"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--design", default=None, metavar="design.json",
-                   help="design artefact for the controller FMU (accepted; no controller FMU yet)")
+                   help="design artefact bundled in TubeNmpc.fmu and RnnPlant.fmu (default: the shipped design)")
     p.add_argument("--out", default=str(DEFAULT_OUT), metavar="DIR",
                    help=f"output folder, created if needed (default {DEFAULT_OUT})")
 

@@ -1,0 +1,100 @@
+"""RnnPlant.fmu: FMI 2.0 co-simulation adapter of the identified RNN as a plant.
+
+A thin adapter on :class:`fmu_controller.fmu_shell.FmuShell` over the tested
+``plant_models.rnn_plant.RnnPlant`` (formulas and disturbance model there). The model is the
+one inside the design artefact the FMU carries (``resources/design/design.json``, the same
+file as TubeNmpc.fmu's), or the design named by the ``design_file`` parameter. The module
+name ``rnnplant_fmu`` is unique (pythonfmu imports entry scripts by name).
+
+Variables (declared once in ``variables``):
+  input       u [ml/s]
+  outputs     y = y_true + eta [pH], y_true [pH], x_1 .. x_n (true state, normalised model
+              units: compare with TubeNmpc's x_hat_<i>), w [ml/s] (process disturbance that
+              acted over the last sample), eta [pH] (noise in the current y)
+  parameters  u0 [ml/s] (x(0) = its equilibrium), w_amplitude [ml/s], eta_amplitude [pH]
+              (bounds of the uniform w and eta), seed, design_file; all fixed.
+
+Timing: a discrete-time plant with the model's sample time Ts (DefaultExperiment stepSize).
+doStep(t_k, Ts) applies the u set before the call and publishes y(k+1), x(k+1), which belong
+to t_{k+1}; steps of Ts/m are accepted (u is latched at t_k, the state advances when a step
+reaches t_{k+1}), other steps are refused. No direct feedthrough. A non-finite or
+out-of-range u is refused (fmi2Discard, logged, nothing changes). FMU state: in memory
+(state vector, both random generators, clock).
+"""
+from __future__ import annotations
+
+from pythonfmu.enums import Fmi2Status
+
+from fmu_controller.fmu_design import bundled_state_count, load_fmu_design
+from fmu_controller.fmu_shell import FmuShell, SampleClock, Var
+from plant_models.rnn_plant import RnnPlant as PlantCore
+
+#: largest input flow accepted [ml/s]
+FLOW_MAX = 100.0
+
+
+def variables(n: int) -> tuple[Var, ...]:
+    return (
+        Var("u", "Real", "input", "base flow (the model's input), held over each sample", start=15.55,
+            unit="ml/s", min=0.0, max=FLOW_MAX),
+        Var("y", "Real", "output", "measured output y = y_true + eta", unit="pH", min=0.0, max=14.0),
+        Var("y_true", "Real", "output", "output of the RNN without noise", unit="pH"),
+        *(Var(f"x_{i}", "Real", "output", f"true RNN state x_{i} (normalised model units)", unit="1")
+          for i in range(1, n + 1)),
+        Var("w", "Real", "output", "input-additive process disturbance of the last sample", unit="ml/s"),
+        Var("eta", "Real", "output", "output noise in the current y", unit="pH"),
+        Var("u0", "Real", "parameter", "constant input whose equilibrium is the initial state", start=15.55,
+            unit="ml/s", min=0.0, max=FLOW_MAX),
+        Var("w_amplitude", "Real", "parameter", "bound of the uniform process disturbance w (0: none)",
+            start=0.0, unit="ml/s", min=0.0),
+        Var("eta_amplitude", "Real", "parameter", "bound of the uniform output noise eta (0: none)",
+            start=0.01, unit="pH", min=0.0),
+        Var("seed", "Integer", "parameter", "seed of w and eta (non-negative)", start=0, min=0, max=2**31 - 1),
+        Var("design_file", "String", "parameter",
+            "design artefact whose model is the plant; empty: the design bundled in the FMU", start=""),
+    )
+
+
+class RnnPlant(FmuShell):
+    description = "identified RNN (design model) as a plant: u -> y with bounded disturbance and noise"
+
+    def declare(self):
+        self._n = bundled_state_count(self.resources)
+        self._plant = self._clock = None
+        self._u_latched = float("nan")
+        return variables(self._n)
+
+    def start(self):
+        design = load_fmu_design(self.resources, self.design_file, self._n)
+        model = design.data.model
+        self._plant = PlantCore(model, self.u0, self.w_amplitude, self.eta_amplitude, self.seed)
+        self._clock = SampleClock(self._t0, model.ts_s)
+        self._log(f"RNN plant from design {design.sha256[:12]}: x(0) = equilibrium of u0 = {self.u0!r} ml/s, "
+                  f"y(0) = {self._plant.y_true!r}", Fmi2Status.ok, "logEvents")
+
+    def check_step(self, t, h):
+        return self._clock.refusal(t, h)
+
+    def advance(self, t, h):
+        if self._clock.starts_period(t):
+            self._u_latched = float(self.u)
+        if self._clock.ends_period(t + h):
+            self._plant.step(self._u_latched)
+            self._clock.k += 1
+
+    def publish(self):
+        p = self._plant
+        self.y, self.y_true, self.w, self.eta = p.y, p.y_true, p.w, p.eta
+        for i, xi in enumerate(p.x, 1):
+            setattr(self, f"x_{i}", float(xi))
+
+    def model_state(self):
+        if self._plant is None:
+            return None
+        return {"plant": self._plant.get_state(), "clock": self._clock.state(), "u": self._u_latched}
+
+    def restore_model_state(self, s):
+        if s is not None:
+            self._plant.set_state(s["plant"])
+            self._clock.restore(s["clock"])
+            self._u_latched = s["u"]
