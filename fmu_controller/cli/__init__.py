@@ -24,14 +24,12 @@ COMMANDS: dict[str, str | None] = {
     "design": "fmu_controller.cli.design_cmd",
     "certify": "fmu_controller.cli.certify_cmd",
     "build": "fmu_controller.cli.build_cmd",
-    "run": None,
+    "run": "fmu_controller.cli.run_cmd",
     "roa": "fmu_controller.cli.roa_cmd",
     "bench": "fmu_controller.cli.bench_cmd",
 }
 
 _PLANNED_HELP = {
-    "identify": "train the RNN model on data (not available yet)",
-    "run": "co-simulate a scenario file (not available yet)",
 }
 
 

@@ -1,0 +1,233 @@
+"""Per-sample checks of one closed-loop trace, tracking figures, and the ``[expect]`` verdict.
+
+Every check is evaluated at every controller sample k (rows t_k = t0 + k Ts of the trace,
+the final sample included) and reports ``violations`` (samples outside), ``samples``,
+``fraction_inside``, the ``worst_margin`` (signed distance to the bound in the check's unit;
+negative = violated) with the ``worst_sample`` and its time, and whether the theory
+``guaranteed`` it for this loop or it was only ``measured``.
+
+==========================  =================================================================
+check                       at sample k (design symbols; normalised states for ellipsoids)
+==========================  =================================================================
+input_constraints           u_k in U = [u_min, u_max] (actuator range of the design)
+input_tightened             u~(k) in U~ = U (-) K E(P_c/gamma_c) (tightened box, Step 2f)
+output_constraints          y_k in Y = [y_min, y_max]; y is the noise-free output (PhPlant
+                            ``pH``, RnnPlant ``y_true``) when the plant has one
+tube_u                      u_k in u~(k) (+) K E(P_c/gamma_c)  (FMU outputs u_tube_lower/upper)
+tube_y                      y_k in C x~(k) (+) C(E(P_c/gamma_c) (+) E(P_o/gamma_o))
+observer_set                x(k) - x_hat(k) in E(P_o/gamma_o)        (plants exposing x_<i>)
+controller_tube_state       x_hat(k) - x~(k) in E(P_c/gamma_c)   (controllers exposing x_nominal_<i>)
+solver                      no fallback / infeasible sample (solver_status 3 or 4)
+certified                   the controller's ``certified`` output is true
+==========================  =================================================================
+
+Ellipsoid margins are ``1 - z'Pz / gamma`` (0 on the boundary). A sample is inside when the
+margin is >= -``REL_TOL`` (the FMU's tubes are rounded to doubles).
+
+What the theory guarantees (SPEC: the paper's Theorems with a certified design): with the
+RNN the design was made for as the plant and disturbances inside the design's bounds
+(w_amplitude <= w_bar, eta_amplitude <= eta_bar), and as long as the FHOCP stays feasible
+(no fallback), every tube, the observer set and the constraints hold at every sample. With
+any other plant (the pH tank) the same checks are measured and reported as such.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: relative slack of a bound: the FMU publishes tubes and inputs as rounded doubles
+REL_TOL = 1e-9
+#: settling band of the tracking figures [pH]
+SETTLING_BAND = 0.05
+#: |y_target - y_ref| below this counts as "the controller tracks the requested setpoint" [pH]
+TARGET_TOL = 1e-6
+#: solver_status codes that mean "no accepted plan" (fallback, infeasible)
+FAILED_STATUS = (3, 4)
+
+_NOISE_FREE = ("pH", "y_true")
+
+
+@dataclass(frozen=True)
+class Theory:
+    """Whether the theory covers this loop, and why (or why not)."""
+
+    covered: bool
+    basis: str
+
+
+def theory_for(plant_identifier: str, plant_params: dict, plant_defaults: dict, design) -> Theory:
+    if not design.certified:
+        return Theory(False, "the design is not certified: every check is measured")
+    if plant_identifier != "RnnPlant":
+        return Theory(False, f"plant {plant_identifier} is not the design model: measured, not guaranteed")
+    w = float(plant_params.get("w_amplitude", plant_defaults.get("w_amplitude", math.inf)))
+    eta = float(plant_params.get("eta_amplitude", plant_defaults.get("eta_amplitude", math.inf)))
+    if w > design.w_bar * (1 + REL_TOL) or eta > design.eta_bar * (1 + REL_TOL):
+        return Theory(False, f"RNN plant with disturbances beyond the design bounds (w {w!r} > {design.w_bar!r} "
+                             f"or eta {eta!r} > {design.eta_bar!r}): measured")
+    return Theory(True, f"RNN design model as plant, |w| <= {w!r} <= w_bar = {design.w_bar!r}, "
+                        f"|eta| <= {eta!r} <= eta_bar = {design.eta_bar!r}, certified design: guaranteed "
+                        "while the FHOCP stays feasible")
+
+
+def _interval(x, lo, hi, rows, times, guaranteed, basis, unit) -> dict:
+    x, lo, hi = (np.broadcast_to(np.asarray(a, float), np.shape(rows)) for a in (x, lo, hi))
+    scale = np.maximum(1.0, np.maximum(np.abs(lo), np.abs(hi)))
+    margin = np.minimum(x - lo, hi - x)
+    bad = ~(margin >= -REL_TOL * scale)            # NaN counts as a violation
+    return _summary(margin, bad, rows, times, guaranteed, basis, unit)
+
+
+def _ellipsoid(z, P, gamma, rows, times, guaranteed, basis) -> dict:
+    P = np.asarray(P, float)
+    v = np.einsum("ki,ij,kj->k", z, P, z) / gamma
+    margin = 1.0 - v
+    bad = ~(margin >= -REL_TOL)
+    return _summary(margin, bad, rows, times, guaranteed, basis, "1 - z'Pz/gamma")
+
+
+def _summary(margin, bad, rows, times, guaranteed, basis, unit) -> dict:
+    n = int(len(margin))
+    m = np.where(np.isnan(margin), -np.inf, margin)
+    i = int(np.argmin(m)) if n else 0
+    worst = float(m[i]) if n else math.nan
+    return {"violations": int(np.count_nonzero(bad)), "samples": n,
+            "fraction_inside": float(1.0 - np.count_nonzero(bad) / n) if n else math.nan,
+            "worst_margin": worst if math.isfinite(worst) else None, "worst_sample": int(rows[i]) if n else None,
+            "worst_time_s": float(times[i]) if n else None, "first_violation_sample":
+                int(rows[int(np.argmax(bad))]) if np.any(bad) else None,
+            "guaranteed": bool(guaranteed), "basis": basis, "unit": unit}
+
+
+def _states(tr: dict, prefix: str, rows) -> np.ndarray | None:
+    names, i = [], 1
+    while f"{prefix}{i}" in tr:
+        names.append(f"{prefix}{i}")
+        i += 1
+    if not names:
+        return None
+    return np.column_stack([np.asarray(tr[c], float)[rows] for c in names])
+
+
+def output_signal(trace: dict) -> str:
+    """Trace column the output checks use: the noise-free output if the plant has one."""
+    return next((c for c in _NOISE_FREE if c in trace), "y")
+
+
+def run_checks(trace: dict, m: int, design, theory: Theory) -> dict:
+    """All checks of the module docstring on ``trace`` (column -> array); controller rows every m."""
+    t = np.asarray(trace["time_s"], float)
+    rows = np.arange(0, len(t), m)
+    times = t[rows]
+    col = lambda c: np.asarray(trace[c], float)[rows]  # noqa: E731
+    g, basis = theory.covered, theory.basis
+    ysig = output_signal(trace)
+    checks = {
+        "input_constraints": _interval(col("u"), *design.u_range, rows, times, g, basis, "ml/s"),
+        "input_tightened": _interval(col("u_nominal"), *design.u_tightened, rows, times, g,
+                                     basis + " (u~ in U~ is an FHOCP constraint)", "ml/s"),
+        "output_constraints": _interval(col(ysig), *design.y_range, rows, times, g, basis + f"; signal {ysig}", "pH"),
+        "tube_u": _interval(col("u"), col("u_tube_lower"), col("u_tube_upper"), rows, times, g, basis, "ml/s"),
+        "tube_y": _interval(col(ysig), col("y_tube_lower"), col("y_tube_upper"), rows, times, g,
+                            basis + f"; signal {ysig}", "pH"),
+    }
+    x, x_hat, x_nom = _states(trace, "x_", rows), _states(trace, "x_hat_", rows), _states(trace, "x_nominal_", rows)
+    if x is not None and x_hat is not None and x.shape == x_hat.shape:
+        checks["observer_set"] = _ellipsoid(x - x_hat, design.P_o, design.gamma_o, rows, times, g, basis)
+    if x_nom is not None and x_hat is not None and x_nom.shape == x_hat.shape:
+        checks["controller_tube_state"] = _ellipsoid(x_hat - x_nom, design.P_c, design.gamma_c, rows, times, g, basis)
+    if "solver_status" in trace:
+        st = col("solver_status")
+        failed = np.isin(st, FAILED_STATUS)
+        checks["solver"] = _summary(np.where(failed, -1.0, 0.0), failed, rows, times, False,
+                                    "fallback / infeasible samples (solver_status 3, 4); measured", "status")
+        checks["solver"]["status_counts"] = {str(int(c)): int(np.count_nonzero(st == c)) for c in np.unique(st)}
+    if "certified" in trace:
+        cert = col("certified")
+        checks["certified"] = _summary(cert - 1.0, cert < 0.5, rows, times, False,
+                                       "the controller's own certified flag; measured", "flag")
+    return checks
+
+
+def tracking(trace: dict, m: int, ts: float) -> dict:
+    """IAE, overshoot and settling time per setpoint segment, and which setpoints were refused."""
+    t = np.asarray(trace["time_s"], float)
+    rows = np.arange(0, len(t), m)
+    ref = np.asarray(trace["y_ref"], float)[rows]
+    y = np.asarray(trace[output_signal(trace)], float)[rows]
+    target = np.asarray(trace["y_target"], float)[rows] if "y_target" in trace else ref
+    starts = [0] + [i for i in range(1, len(rows)) if ref[i] != ref[i - 1]]
+    segs = []
+    for a, b in zip(starts, starts[1:] + [len(rows)]):
+        r, prev = float(ref[a]), float(y[a])
+        e = y[a:b] - r
+        step = r - prev
+        over = float(np.max(np.sign(step) * e)) if step != 0 else 0.0
+        inside = np.abs(e) <= SETTLING_BAND
+        settle = None
+        if inside[-1]:
+            last_out = np.nonzero(~inside)[0]
+            settle = float((last_out[-1] + 1 if len(last_out) else 0) * ts)
+        accepted = bool(np.any(np.abs(target[a:b] - r) <= TARGET_TOL))
+        segs.append({"t_start_s": float(t[rows[a]]), "y_ref": r, "y_start": prev, "samples": int(b - a),
+                     "iae": float(np.sum(np.abs(e)) * ts), "overshoot": max(over, 0.0),
+                     "overshoot_percent": 100.0 * max(over, 0.0) / abs(step) if abs(step) > 1e-12 else 0.0,
+                     "settling_time_s": settle, "final_error": float(e[-1]), "accepted": accepted})
+    return {"signal": output_signal(trace), "settling_band": SETTLING_BAND, "segments": segs,
+            "refused_setpoints": [s["y_ref"] for s in segs if not s["accepted"]],
+            "iae_total": float(sum(s["iae"] for s in segs))}
+
+
+def compare_reference(trace: dict, reference: dict, tolerances: dict) -> dict:
+    """Column-wise max |trace - reference| against absolute tolerances (same rows required)."""
+    out = {"columns": {}, "rows_trace": len(trace["time_s"]), "rows_reference": len(reference.get("time_s", []))}
+    ok = out["rows_trace"] == out["rows_reference"]
+    for c, tol in tolerances.items():
+        if c not in trace or c not in reference or not ok:
+            out["columns"][c] = {"tolerance": tol, "max_abs_error": None, "ok": False}
+            ok = False
+            continue
+        a, b = np.asarray(trace[c], float), np.asarray(reference[c], float)
+        err = float(np.max(np.abs(a - b))) if len(a) else 0.0
+        same_nan = bool(np.array_equal(np.isnan(a), np.isnan(b)))
+        err = err if not math.isnan(err) else (0.0 if same_nan else math.inf)
+        good = same_nan and err <= tol
+        out["columns"][c] = {"tolerance": tol, "max_abs_error": err, "ok": good}
+        ok = ok and good
+    out["ok"] = ok
+    return out
+
+
+def evaluate_expectations(expect, checks: dict, track: dict, trace: dict, reference_cmp: dict | None) -> list[dict]:
+    """One entry per expectation in ``[expect]``: key, expected, measured, met."""
+    out = []
+
+    def add(key, expected, measured, met):
+        out.append({"key": key, "expected": expected, "measured": measured, "met": bool(met)})
+
+    if expect.constraints is not None:
+        v = checks["input_constraints"]["violations"] + checks["output_constraints"]["violations"]
+        add("constraints", expect.constraints, {"violations": v}, (v == 0) == expect.constraints)
+    if expect.tube_containment is not None:
+        fu, fy = checks["tube_u"]["fraction_inside"], checks["tube_y"]["fraction_inside"]
+        add("tube_containment", expect.tube_containment, {"tube_u": fu, "tube_y": fy},
+            min(fu, fy) >= expect.tube_containment)
+    if expect.observer_set is not None:
+        keys = [k for k in ("observer_set", "controller_tube_state") if k in checks]
+        v = sum(checks[k]["violations"] for k in keys)
+        add("observer_set", expect.observer_set, {"violations": v, "checks": keys},
+            bool(keys) and (v == 0) == expect.observer_set)
+    if expect.max_solver_failures is not None:
+        f = int(np.asarray(trace.get("solver_failures", [0]))[-1])
+        add("max_solver_failures", expect.max_solver_failures, {"solver_failures": f}, f <= expect.max_solver_failures)
+    if expect.certified is not None:
+        v = checks.get("certified", {}).get("violations")
+        add("certified", expect.certified, {"uncertified_samples": v}, v is not None and (v == 0) == expect.certified)
+    if expect.setpoint_refused is not None:
+        r = track["refused_setpoints"]
+        add("setpoint_refused", expect.setpoint_refused, {"refused": r}, bool(r) == expect.setpoint_refused)
+    if reference_cmp is not None:
+        add("reference", "within tolerances", reference_cmp["columns"], reference_cmp["ok"])
+    return out

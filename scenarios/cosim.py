@@ -1,0 +1,273 @@
+"""The fixed-step Jacobi master over fmpy's ``FMU2Slave``: two FMUs in a loop, nothing else.
+
+This module imports only the standard library and fmpy, never ``fmu_controller`` or
+``plant_models``: pythonfmu runs every FMU inside the host interpreter and imports the
+FMU's entry script and the packages it bundles *by name*, so a package the host imported
+first would silently replace the FMU's bundled copy. The runner therefore executes this
+module in a fresh interpreter (``python -m scenarios.cosim JOB.json RESULT.json``), where
+each FMU runs the code it bundles; :func:`run_job` is the same loop in-process.
+
+Step convention (no direct feedthrough in either FMU; FMI tools call it a Jacobi master):
+the controller samples every ``m`` plant steps (``Ts = m h``). At t_j = t0 + j h (time is
+computed, never accumulated):
+
+1. read every output: the plant's y_j (belongs to t_j) and, at a controller sample k, the
+   controller's u_k, its tubes and diagnostics (computed for t_k);
+2. set every input: controller ``y`` = y_k and ``y_ref`` = the setpoint profile at t_(k+1)
+   (the setpoint of u_(k+1)); plant ``u`` = u_k (held between controller samples) and the
+   disturbance profile at t_j;
+3. step every FMU from t_j (the controller with Ts at its samples, the plant with h).
+
+Row j of the trace holds what was read in 1. plus the inputs set in 2.; a last row at the
+end time closes the trace. u_0 comes from the controller's initialisation (y_ref0).
+
+Both instances are always terminated and freed, also on an FMU error and on Ctrl-C.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from ctypes import byref
+
+#: at most this many FMU log messages are kept per run (the rest are counted)
+MAX_LOG_MESSAGES = 2000
+
+_STATUS = {0: "ok", 1: "warning", 2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+
+
+class FmuFailure(Exception):
+    """An FMU call failed: ``role``, ``call``, FMI ``status``, simulation ``time``, ``reason``."""
+
+    def __init__(self, role: str, call: str, status: str, t: float, reason: str) -> None:
+        super().__init__(f"{role} FMU: {call} at t = {t!r} s returned {status}: {reason}")
+        self.role, self.call, self.status, self.time, self.reason = role, call, status, t, reason
+
+    def to_dict(self) -> dict:
+        return {"role": self.role, "call": self.call, "status": self.status, "time_s": self.time,
+                "reason": self.reason, "message": str(self)}
+
+
+class _Log:
+    """FMU log messages of one run, tagged by instance name."""
+
+    def __init__(self) -> None:
+        self.messages: list[dict] = []
+        self.dropped = 0
+
+    def callback(self, env, instance, status, category, message) -> None:
+        if len(self.messages) >= MAX_LOG_MESSAGES:
+            self.dropped += 1
+            return
+        dec = lambda b: b.decode("utf-8", "replace") if isinstance(b, bytes) else str(b)  # noqa: E731
+        self.messages.append({"instance": dec(instance), "status": _STATUS.get(int(status), str(status)),
+                              "category": dec(category), "message": dec(message)})
+
+    def last_problem(self, instance: str) -> str:
+        for m in reversed(self.messages):
+            if m["instance"] == instance and m["status"] in ("error", "fatal", "discard", "warning"):
+                return m["message"]
+        return "the FMU logged no reason"
+
+
+class _Fmu:
+    """One instantiated FMU with its variable table."""
+
+    def __init__(self, role: str, spec: dict, log: _Log, callbacks) -> None:
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        self.role, self.log = role, log
+        self.md = read_model_description(spec["path"])
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.unzip = extract(spec["path"])
+        self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
+                               modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=role)
+        self.instantiated = False
+        self.slave.instantiate(visible=False, callbacks=callbacks, loggingOn=True)
+        self.instantiated = True
+
+    def call(self, name: str, t: float, *args, **kwargs):
+        from fmpy.fmi1 import FMICallException
+        try:
+            return getattr(self.slave, name)(*args, **kwargs)
+        except FMICallException as exc:
+            status = _STATUS.get(int(getattr(exc, "status", 3)), "error")
+            raise FmuFailure(self.role, name, f"fmi2{status.capitalize()}", t, self.log.last_problem(self.role)) from None
+
+    def set(self, t: float, values: dict) -> None:
+        by_type: dict[str, tuple[list, list]] = {}
+        for name, value in values.items():
+            v = self.vars[name]
+            vrs, vals = by_type.setdefault(v.type, ([], []))
+            vrs.append(v.valueReference)
+            vals.append(value)
+        for typ, (vrs, vals) in by_type.items():
+            if typ == "Real":
+                self.call("setReal", t, vrs, [float(x) for x in vals])
+            elif typ in ("Integer", "Enumeration"):
+                self.call("setInteger", t, vrs, [int(x) for x in vals])
+            elif typ == "Boolean":
+                self.call("setBoolean", t, vrs, [bool(x) for x in vals])
+            else:
+                self.call("setString", t, vrs, [str(x) for x in vals])
+
+    def getter(self, names: list[str]):
+        """A function t -> list of values of ``names`` (Real, Integer, Boolean), in order."""
+        groups: dict[str, list[tuple[int, int]]] = {}
+        for i, n in enumerate(names):
+            v = self.vars[n]
+            typ = "Integer" if v.type == "Enumeration" else v.type
+            groups.setdefault(typ, []).append((i, v.valueReference))
+        plan = [(typ, [i for i, _ in items], [vr for _, vr in items]) for typ, items in groups.items()]
+        fn = {"Real": "getReal", "Integer": "getInteger", "Boolean": "getBoolean"}
+
+        def get(t: float) -> list:
+            out = [None] * len(names)
+            for typ, idx, vrs in plan:
+                for i, x in zip(idx, self.call(fn[typ], t, vrs)):
+                    out[i] = float(x) if typ == "Real" else int(x)
+            return out
+        return get
+
+    def close(self) -> None:
+        if self.instantiated:
+            for call in ("terminate", "freeInstance"):
+                try:
+                    getattr(self.slave, call)()
+                except Exception:  # already failed: free what can be freed, keep the first error
+                    pass
+            self.instantiated = False
+        shutil.rmtree(self.unzip, ignore_errors=True)
+
+
+def _callbacks(log: _Log):
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                           fmi2CallbackLoggerTYPE)
+    from fmpy.fmi2 import calloc, free
+    from fmpy.logging import addLoggerProxy
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(log.callback)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    addLoggerProxy(byref(cb))  # formats the printf-style message before it reaches Python
+    return cb
+
+
+def _profile_value(profile: dict | None, t: float) -> dict:
+    if not profile:
+        return {}
+    times, i = profile["times"], -1
+    for j, tj in enumerate(times):
+        if tj <= t + 1e-9 * max(1.0, abs(t)):
+            i = j
+    if i < 0:
+        return {}
+    return {c: vals[i] for c, vals in profile["columns"].items()}
+
+
+def run_one(job: dict, seed: int) -> dict:
+    """One closed-loop run of ``job`` (see :mod:`scenarios.resolve`) with ``seed``."""
+    log = _Log()
+    callbacks = _callbacks(log)
+    t0, h, m, n = float(job["t0"]), float(job["h"]), int(job["m"]), int(job["n"])
+    ts = m * h
+    fmus: dict[str, _Fmu] = {}
+    columns: dict[str, list] = {c: [] for c in job["columns"]}
+    strings: dict[str, str] = {}
+    wall0 = time.perf_counter()
+    result = {"seed": seed, "status": "ok", "error": None}
+    try:
+        for role in ("plant", "controller"):
+            fmus[role] = _Fmu(role, job["fmus"][role], log, callbacks)
+        plant, ctrl = fmus["plant"], fmus["controller"]
+        for f in (plant, ctrl):
+            f.call("setupExperiment", t0, startTime=t0, stopTime=t0 + n * h)
+        plant_params = dict(job["fmus"]["plant"]["parameters"])
+        for name in job["seed_parameters"]:
+            plant_params[name] = seed
+        plant.set(t0, plant_params)
+        ctrl.set(t0, job["fmus"]["controller"]["parameters"])
+        for f in (plant, ctrl):
+            f.call("enterInitializationMode", t0)
+        dist0 = _profile_value(job["disturbance"], t0)
+        if dist0:
+            plant.set(t0, dist0)
+        ctrl.set(t0, {"y_ref": _profile_value(job["setpoint"], t0)["y_ref"]})
+        for f in (plant, ctrl):
+            f.call("exitInitializationMode", t0)
+        for name in job["strings"]:
+            strings[name] = ctrl.slave.getString([ctrl.vars[name].valueReference])[0].decode("utf-8", "replace")
+        get_plant, get_ctrl = plant.getter(job["plant_outputs"]), ctrl.getter(job["controller_outputs"])
+        ctrl_row = None
+        for j in range(n + 1):
+            t = t0 + j * h
+            y_row = get_plant(t)
+            y = y_row[job["plant_outputs"].index("y")]
+            sample = j % m == 0
+            if sample:
+                ctrl_row = get_ctrl(t)
+                u = ctrl_row[job["controller_outputs"].index("u")]
+            k = j // m
+            y_ref = _profile_value(job["setpoint"], t0 + k * ts)["y_ref"]  # the setpoint of u_k
+            dist = _profile_value(job["disturbance"], t)
+            columns["time_s"].append(t)
+            columns["y_ref"].append(y_ref)
+            for c in job["disturbance_columns"]:
+                columns[c].append(dist.get(c, float("nan")))
+            for c, x in zip(job["plant_columns"], y_row):
+                columns[c].append(x)
+            for c, x in zip(job["controller_columns"], ctrl_row):
+                columns[c].append(x)
+            if j == n:
+                break
+            if sample:
+                ctrl.set(t, {"y": y, "y_ref": _profile_value(job["setpoint"], t0 + (k + 1) * ts)["y_ref"]})
+            plant.set(t, {"u": u, **dist})
+            if sample:
+                ctrl.call("doStep", t, currentCommunicationPoint=t, communicationStepSize=ts)
+            plant.call("doStep", t, currentCommunicationPoint=t, communicationStepSize=h)
+    except FmuFailure as exc:
+        result.update(status="error", error=exc.to_dict())
+    finally:
+        for f in fmus.values():
+            f.close()
+    rows = len(columns["time_s"])
+    result.update(columns={c: v[:rows] for c, v in columns.items()}, strings=strings, log=log.messages,
+                  log_dropped=log.dropped, wall_s=time.perf_counter() - wall0, modules=_bundled_origins())
+    return result
+
+
+def _bundled_origins() -> dict:
+    """Where the project packages the FMUs imported came from (they must be inside FMUs)."""
+    out = {}
+    for name in ("fmu_controller", "plant_models"):
+        mod = sys.modules.get(name)
+        if mod is not None:
+            out[name] = getattr(mod, "__file__", None) or ""
+    return out
+
+
+def run_job(job: dict) -> dict:
+    return {"runs": [run_one(job, int(s)) for s in job["seeds"]]}
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) != 2:
+        sys.stderr.write("usage: python -m scenarios.cosim JOB.json RESULT.json\n")
+        return 2
+    with open(argv[0], encoding="utf-8") as fh:
+        job = json.load(fh)
+    try:
+        out = run_job(job)
+    except KeyboardInterrupt:
+        return 130
+    with open(argv[1], "w", encoding="utf-8") as fh:
+        json.dump(out, fh)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

@@ -1,0 +1,226 @@
+"""Run a scenario: validate, resolve the FMUs, co-simulate, check, report.
+
+The same code serves ``rnnmpc run`` and scripts or notebooks::
+
+    from scenarios import load_scenario, run_scenario
+    res = run_scenario(load_scenario("scenarios/ph_tracking.toml"), seed=3)
+    res.passed, res.report["checks"]["tube_y"], res.trace["y"]      # numpy arrays per column
+    res.write("out")                                                # CSV, JSON report, PNG
+
+The co-simulation itself (:mod:`scenarios.cosim`) runs in a fresh Python interpreter by
+default (``isolate=True``), so that each FMU runs the code it bundles (pythonfmu imports FMU
+code by module name into the host interpreter, and this process has already imported the
+project's packages). ``isolate=False`` runs it in this process (the FMUs then may use this
+process's copy of the packages; the report records where they came from).
+
+Report (``<name>.json``): ``passed``, ``exit_code``, ``expectations`` (key, expected,
+measured, met), ``checks.<check>`` (violations, samples, fraction_inside, worst_margin,
+worst_sample, worst_time_s, guaranteed, basis), ``theory``, ``tracking`` (per setpoint
+segment), ``solve_time_s`` statistics, ``design_sha256``, the FMUs (path, GUID, design),
+``fmu_log`` (every message the FMUs logged), ``error`` (an FMU failure: which FMU, call,
+time and its own reason), timing (``wall_s``, ``real_time_factor``).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import math
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fmu_controller import __version__
+from fmu_controller.errors import InputError, RuntimeFailure
+from fmu_controller.fileio import ensure_folder, write_text_atomic
+from scenarios.checks import compare_reference, evaluate_expectations, run_checks, theory_for, tracking
+from scenarios.resolve import Resolved, resolve
+from scenarios.schema import Scenario, load_scenario, scenario_from_dict
+from scenarios.traces import read_trace, write_trace
+
+log = logging.getLogger(__name__)
+
+REPORT_SCHEMA = "rnnmpc.run_report"
+REPORT_VERSION = 1
+#: the package root that holds ``scenarios`` (put on the worker's PYTHONPATH)
+_ROOT = Path(__file__).resolve().parents[1]
+#: columns that hold timings, different in every run (left out of trace comparisons)
+TIMING_COLUMNS = ("solve_time_s",)
+
+
+@dataclass(frozen=True, eq=False)
+class RunResult:
+    resolved: Resolved
+    trace: dict                  # column -> numpy array (one row per master step)
+    report: dict
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.report["passed"])
+
+    @property
+    def exit_code(self) -> int:
+        return int(self.report["exit_code"])
+
+    def write(self, out_dir: str | Path) -> dict:
+        """Write ``<name>.csv``, ``<name>.json`` and ``<name>.png`` into ``out_dir``."""
+        from scenarios.plot import plot_run
+
+        out = ensure_folder(out_dir)
+        name = self.resolved.scenario.name
+        paths = {"csv": out / f"{name}.csv", "json": out / f"{name}.json", "png": out / f"{name}.png"}
+        write_trace(paths["csv"], self.trace)
+        if len(self.trace["time_s"]) > 1:
+            plot_run(self.trace, self.resolved.m, self.resolved.design,
+                     f"{name} (seed {self.report['seed']}): {'passed' if self.passed else 'FAILED'}", paths["png"])
+        write_text_atomic(paths["json"], json.dumps(self.report, indent=1, allow_nan=False, default=_jsonable) + "\n")
+        return paths
+
+
+def _jsonable(x):
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (np.floating,)):
+        return float(x)
+    if isinstance(x, Path):
+        return str(x)
+    raise TypeError(f"not JSON-serialisable: {type(x).__name__}")
+
+
+def _clean(obj):
+    """NaN / inf -> None so the report is strict JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    return obj
+
+
+# --------------------------------------------------------------------------------------------
+def as_scenario(scenario: Scenario | str | Path | dict, base_dir: str | Path = ".") -> Scenario:
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, dict):
+        return scenario_from_dict(scenario, base_dir=base_dir)
+    return load_scenario(scenario)
+
+
+def execute(job: dict, isolate: bool = True) -> dict:
+    """Run a :mod:`scenarios.cosim` job, in a fresh interpreter unless ``isolate`` is False."""
+    if not isolate:
+        from scenarios.cosim import run_job
+        return run_job(job)
+    with tempfile.TemporaryDirectory(prefix="rnnmpc_run_") as tmp:
+        job_path, res_path = Path(tmp, "job.json"), Path(tmp, "result.json")
+        job_path.write_text(json.dumps(job), encoding="utf-8")
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join([str(_ROOT), *filter(None, [env.get("PYTHONPATH")])])
+        cmd = [sys.executable, "-P", "-m", "scenarios.cosim", str(job_path), str(res_path)]
+        proc = subprocess.Popen(cmd, env=env, cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        try:
+            _, err = proc.communicate()
+        except KeyboardInterrupt:
+            proc.send_signal(signal.SIGINT)  # the worker terminates and frees its FMUs
+            try:
+                proc.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate()
+            raise
+        if proc.returncode != 0 or not res_path.is_file():
+            tail = err.decode("utf-8", "replace").strip().splitlines()[-3:]
+            raise RuntimeFailure(f"co-simulation worker exited with code {proc.returncode}: {' | '.join(tail)}")
+        return json.loads(res_path.read_text(encoding="utf-8"))
+
+
+def _stats(x: np.ndarray) -> dict:
+    x = x[np.isfinite(x)]
+    if not len(x):
+        return {"samples": 0}
+    return {"samples": int(len(x)), "median": float(np.median(x)), "p95": float(np.percentile(x, 95)),
+            "max": float(np.max(x)), "mean": float(np.mean(x))}
+
+
+def _defaults(ref) -> dict:
+    out = {}
+    for n, v in ref.variables.items():
+        if v.causality == "parameter" and v.start is not None:
+            try:
+                out[n] = float(v.start)
+            except (TypeError, ValueError):
+                out[n] = v.start
+    return out
+
+
+def build_report(res: Resolved, raw: dict, wall_s: float) -> tuple[dict, dict]:
+    """(report, trace) of one raw run of :func:`scenarios.cosim.run_one`."""
+    sc = res.scenario
+    trace = {c: np.asarray(v, float) for c, v in raw["columns"].items()}
+    error = raw.get("error")
+    theory = theory_for(res.plant.model_identifier, res.plant_parameters, _defaults(res.plant), res.design)
+    complete = error is None and len(trace["time_s"]) == res.n_steps + 1
+    checks, track, expectations, ref_cmp = {}, {}, [], None
+    if len(trace["time_s"]):
+        checks = run_checks(trace, res.m, res.design, theory)
+        track = tracking(trace, res.m, res.ts)
+        if sc.expect.reference is not None:
+            ref_trace, _ = read_trace(sc.expect.reference)
+            ref_cmp = compare_reference(trace, ref_trace, dict(sc.expect.tolerances) or
+                                        {"y": 1e-9, "u": 1e-9})
+        expectations = evaluate_expectations(sc.expect, checks, track, trace, ref_cmp)
+    passed = complete and all(e["met"] for e in expectations)
+    exit_code = 3 if error is not None else (0 if passed else 1)
+    simulated = sc.experiment.duration_s
+    design_sha = raw.get("strings", {}).get("design_sha256") or res.controller.design_sha256 or res.design.sha256
+    modules = raw.get("modules", {})
+    report = {
+        "schema": REPORT_SCHEMA, "schema_version": REPORT_VERSION, "package_version": __version__,
+        "name": sc.name, "description": sc.description, "scenario_file": sc.source, "seed": int(raw["seed"]),
+        "passed": bool(passed), "exit_code": exit_code, "complete": bool(complete), "error": error,
+        "expectations": expectations, "checks": checks, "theory": {"covered": theory.covered, "basis": theory.basis},
+        "tracking": track,
+        "solve_time_s": _stats(trace.get("solve_time_s", np.array([]))[::res.m]),
+        "solver_failures": int(trace["solver_failures"][-1]) if "solver_failures" in trace and len(trace["time_s"])
+        else None,
+        "design_sha256": design_sha, "design_file": str(res.design.path),
+        "experiment": {"start_s": sc.experiment.start_s, "duration_s": simulated, "step_s": res.h, "Ts_s": res.ts,
+                       "controller_every": res.m, "samples": res.n_steps // res.m},
+        "fmus": {role: {"path": str(ref.path), "model_identifier": ref.model_identifier, "guid": ref.guid,
+                        "design_sha256": ref.design_sha256,
+                        "parameters": res.plant_parameters if role == "plant" else res.controller_parameters}
+                 for role, ref in (("plant", res.plant), ("controller", res.controller))},
+        "bundled_code": modules,
+        "fmu_log": raw.get("log", []), "fmu_log_dropped": raw.get("log_dropped", 0),
+        "wall_s": wall_s, "cosim_wall_s": raw.get("wall_s"),
+        "real_time_factor": simulated / raw["wall_s"] if raw.get("wall_s") else None,
+    }
+    return _clean(report), trace
+
+
+def run_scenario(scenario: Scenario | str | Path | dict, seed: int | None = None, build_dir: str | Path | None = None,
+                 isolate: bool = True) -> RunResult:
+    """Validate, resolve, co-simulate and check one scenario (``seed`` replaces noise.seed)."""
+    sc = as_scenario(scenario)
+    if seed is not None:
+        sc = sc.with_seed(seed)
+    res = resolve(sc, build_dir)
+    t0 = time.perf_counter()
+    raw = execute(res.job([sc.noise.seed]), isolate=isolate)["runs"][0]
+    report, trace = build_report(res, raw, time.perf_counter() - t0)
+    return RunResult(resolved=res, trace=trace, report=report)
+
+
+def scenario_sha256(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+__all__ = ["RunResult", "run_scenario", "execute", "build_report", "as_scenario", "TIMING_COLUMNS", "InputError"]

@@ -1,0 +1,429 @@
+"""Scenario files (TOML, schema version 1): parsed with the standard library into frozen
+dataclasses and validated completely, key by key, before anything runs.
+
+A scenario file never executes code: it is data only. Every problem raises
+:class:`ScenarioError` (an ``InputError``, exit 2) with one line ``FILE: KEY: reason``.
+This module checks the structure and the values that need no FMU; the checks against the
+FMUs' modelDescriptions (variable names, types, ranges, the controller's sample time) are
+in :mod:`scenarios.resolve`.
+
+Layout (paths are relative to the scenario file)::
+
+    schema_version = 1
+    name = "ph_tracking"                  # letters, digits, _ and -; names the output files
+    description = "..."                   # optional
+
+    [experiment]
+    duration_s = 1500.0                   # > 0, a multiple of the controller's sample time
+    step_s = 15.0                         # the controller's sample time Ts or Ts/m
+    start_s = 0.0                         # optional
+
+    [plant]
+    fmu = "PhPlant"                       # a name from the build folder, or a path to a .fmu
+    parameters = { u0 = 15.55, noise_amplitude = 0.01 }
+
+    [controller]
+    fmu = "TubeNmpc"
+    design = "my_design.json"             # optional; default: the design bundled in the FMU
+    parameters = { mode = "tube_nmpc", horizon = 10 }
+
+    [[setpoint]]                          # piecewise constant y_ref; or setpoint = "refs.csv"
+    t_s = 0.0                             # (columns t_s,y_ref); the first row is at start_s
+    y_ref = 7.0
+
+    [[disturbance]]                       # optional, piecewise constant plant inputs (q1, q2);
+    t_s = 600.0                           # or disturbance = "dist.csv" (columns t_s,<inputs>)
+    q1 = 18.0
+
+    [noise]
+    seed = 1                              # integer >= 0; --seeds replaces it
+    parameters = ["noise_seed"]           # plant parameters that receive the seed
+
+    [expect]                              # all optional
+    constraints = true                    # no sample outside the input / output constraints
+    tube_containment = 0.99               # least fraction of samples with u and y in their tubes
+    observer_set = true                   # RNN plant: x - x_hat always in the observer set
+    max_solver_failures = 0               # fallback steps allowed (the FMU's solver_failures)
+    certified = true                      # every sample certified by the controller
+    setpoint_refused = true               # the controller refuses at least one requested setpoint
+    reference = "golden.csv"              # a reference trace ...
+    tolerances = { y = 1e-6, u = 1e-6 }   # ... compared column by column (absolute)
+"""
+from __future__ import annotations
+
+import csv
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Mapping
+
+from fmu_controller.errors import InputError
+
+SCHEMA_VERSION = 1
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
+
+_TOP_KEYS = {"schema_version", "name", "description", "experiment", "plant", "controller", "setpoint",
+             "disturbance", "noise", "expect"}
+_EXPERIMENT_KEYS = {"duration_s", "step_s", "start_s"}
+_PLANT_KEYS = {"fmu", "parameters"}
+_CONTROLLER_KEYS = {"fmu", "parameters", "design"}
+_NOISE_KEYS = {"seed", "parameters"}
+_EXPECT_KEYS = {"constraints", "tube_containment", "observer_set", "max_solver_failures", "certified",
+                "setpoint_refused", "reference", "tolerances"}
+
+Value = bool | int | float | str
+
+
+class ScenarioError(InputError):
+    """A malformed scenario: the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Experiment:
+    duration_s: float
+    step_s: float
+    start_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class Component:
+    """One FMU of the loop: ``fmu`` as written (a name or a path) and its parameter values."""
+
+    fmu: str
+    parameters: Mapping[str, Value] = field(default_factory=dict)
+    design: Path | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "parameters", MappingProxyType(dict(self.parameters)))
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Piecewise-constant signals: column values hold from their time until the next row."""
+
+    times: tuple[float, ...]
+    columns: Mapping[str, tuple[float, ...]]
+    source: str                     # "inline" or the CSV path as written
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "columns", MappingProxyType(dict(self.columns)))
+
+    def index_at(self, t: float, tol: float = 1e-9) -> int:
+        """Row in force at time t (-1 before the first row)."""
+        i = -1
+        for j, tj in enumerate(self.times):
+            if tj <= t + tol * max(1.0, abs(t)):
+                i = j
+            else:
+                break
+        return i
+
+    def to_dict(self) -> dict:
+        return {"times": list(self.times), "columns": {k: list(v) for k, v in self.columns.items()},
+                "source": self.source}
+
+
+@dataclass(frozen=True)
+class Noise:
+    seed: int = 0
+    parameters: tuple[str, ...] = ("noise_seed",)
+
+
+@dataclass(frozen=True)
+class Expect:
+    constraints: bool | None = None
+    tube_containment: float | None = None
+    observer_set: bool | None = None
+    max_solver_failures: int | None = None
+    certified: bool | None = None
+    setpoint_refused: bool | None = None
+    reference: Path | None = None
+    tolerances: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tolerances", MappingProxyType(dict(self.tolerances)))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    experiment: Experiment
+    plant: Component
+    controller: Component
+    setpoint: Profile
+    disturbance: Profile | None
+    noise: Noise
+    expect: Expect
+    description: str = ""
+    source: str = "<dict>"          # the file the scenario came from (for messages)
+    base_dir: Path = Path(".")      # relative paths are resolved against this folder
+    schema_version: int = SCHEMA_VERSION
+
+    def with_seed(self, seed: int) -> "Scenario":
+        from dataclasses import replace
+        return replace(self, noise=replace(self.noise, seed=_seed(seed, self.source, "noise.seed")))
+
+
+# --------------------------------------------------------------------------------------------
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file (ScenarioError naming file and key on any problem)."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read the scenario file ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: not UTF-8 text (byte {exc.start})") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{p}: not valid TOML ({exc})") from None
+    return scenario_from_dict(doc, source=str(p), base_dir=p.resolve().parent)
+
+
+def scenario_from_dict(doc: Mapping[str, Any], source: str = "<dict>", base_dir: str | Path = ".") -> Scenario:
+    """Validate a scenario given as a dict (the parsed TOML); relative paths against ``base_dir``."""
+    v = _Validator(source, Path(base_dir))
+    return v.scenario(doc)
+
+
+def _seed(value: Any, source: str, key: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ScenarioError(f"{source}: {key}: must be an integer, got {value!r}")
+    if not 0 <= value < 2**31:
+        raise ScenarioError(f"{source}: {key}: must be in [0, 2^31 - 1], got {value}")
+    return value
+
+
+class _Validator:
+    def __init__(self, source: str, base_dir: Path) -> None:
+        self.source, self.base_dir = source, base_dir
+
+    def fail(self, key: str, reason: str) -> ScenarioError:
+        return ScenarioError(f"{self.source}: {key}: {reason}")
+
+    # helpers ----------------------------------------------------------------------------------
+    def table(self, doc: Mapping, key: str, allowed: set[str], required: bool = True) -> dict:
+        value = doc.get(key.rsplit(".", 1)[-1])
+        if value is None:
+            if required:
+                raise self.fail(key, "missing table")
+            return {}
+        if not isinstance(value, dict):
+            raise self.fail(key, f"must be a table, got {type(value).__name__}")
+        self.no_unknown(value, key, allowed)
+        return value
+
+    def no_unknown(self, d: Mapping, prefix: str, allowed: set[str]) -> None:
+        unknown = sorted(set(d) - allowed)
+        if unknown:
+            where = f"{prefix}.{unknown[0]}" if prefix else unknown[0]
+            raise self.fail(where, f"unknown key (known: {', '.join(sorted(allowed))})")
+
+    def number(self, d: Mapping, key: str, name: str, positive: bool = False, default: float | None = None) -> float:
+        if name not in d:
+            if default is not None:
+                return default
+            raise self.fail(key, "missing")
+        x = d[name]
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise self.fail(key, f"must be a number, got {x!r}")
+        x = float(x)
+        if not math.isfinite(x):
+            raise self.fail(key, f"must be finite, got {x!r}")
+        if positive and x <= 0:
+            raise self.fail(key, f"must be > 0, got {x!r}")
+        return x
+
+    def string(self, d: Mapping, key: str, name: str, required: bool = True) -> str | None:
+        if name not in d:
+            if required:
+                raise self.fail(key, "missing")
+            return None
+        x = d[name]
+        if not isinstance(x, str) or not x.strip():
+            raise self.fail(key, f"must be a non-empty string, got {x!r}")
+        return x
+
+    def boolean(self, d: Mapping, key: str, name: str) -> bool | None:
+        if name not in d:
+            return None
+        if not isinstance(d[name], bool):
+            raise self.fail(key, f"must be true or false, got {d[name]!r}")
+        return d[name]
+
+    def path(self, text: str) -> Path:
+        p = Path(text)
+        return p if p.is_absolute() else (self.base_dir / p)
+
+    # sections ---------------------------------------------------------------------------------
+    def scenario(self, doc: Mapping) -> Scenario:
+        if not isinstance(doc, Mapping):
+            raise self.fail("(top level)", "must be a table")
+        if "schema_version" not in doc:
+            raise self.fail("schema_version", "missing (this runner reads schema_version = 1)")
+        sv = doc["schema_version"]
+        if isinstance(sv, bool) or sv != SCHEMA_VERSION:
+            raise self.fail("schema_version", f"unsupported value {sv!r} (this runner reads 1)")
+        self.no_unknown(doc, "", _TOP_KEYS)
+        name = self.string(doc, "name", "name")
+        if not NAME_PATTERN.match(name):
+            raise self.fail("name", f"{name!r}: use letters, digits, '_' and '-' (at most 64), it names files")
+        description = doc.get("description", "")
+        if not isinstance(description, str):
+            raise self.fail("description", "must be a string")
+        experiment = self.experiment(self.table(doc, "experiment", _EXPERIMENT_KEYS))
+        plant = self.component(self.table(doc, "plant", _PLANT_KEYS), "plant")
+        controller = self.component(self.table(doc, "controller", _CONTROLLER_KEYS), "controller")
+        if "setpoint" not in doc:
+            raise self.fail("setpoint", "missing (an array of tables [[setpoint]] t_s, y_ref, or a CSV path)")
+        setpoint = self.profile(doc["setpoint"], "setpoint", fixed_columns=("y_ref",))
+        if abs(setpoint.times[0] - experiment.start_s) > 1e-9 * max(1.0, abs(experiment.start_s)):
+            raise self.fail("setpoint[0].t_s", f"the first setpoint must be at experiment.start_s = "
+                                               f"{experiment.start_s!r}, got {setpoint.times[0]!r}")
+        disturbance = None
+        if "disturbance" in doc:
+            disturbance = self.profile(doc["disturbance"], "disturbance", fixed_columns=None)
+            if disturbance.times[0] < experiment.start_s - 1e-9 * max(1.0, abs(experiment.start_s)):
+                raise self.fail("disturbance[0].t_s", "must be >= experiment.start_s")
+        noise = self.noise(self.table(doc, "noise", _NOISE_KEYS, required=False))
+        expect = self.expect(self.table(doc, "expect", _EXPECT_KEYS, required=False))
+        for p in noise.parameters:
+            if p in plant.parameters:
+                raise self.fail(f"plant.parameters.{p}", "is set from noise.seed; remove it here")
+        return Scenario(name=name, experiment=experiment, plant=plant, controller=controller, setpoint=setpoint,
+                        disturbance=disturbance, noise=noise, expect=expect, description=description,
+                        source=self.source, base_dir=self.base_dir)
+
+    def experiment(self, d: dict) -> Experiment:
+        return Experiment(duration_s=self.number(d, "experiment.duration_s", "duration_s", positive=True),
+                          step_s=self.number(d, "experiment.step_s", "step_s", positive=True),
+                          start_s=self.number(d, "experiment.start_s", "start_s", default=0.0))
+
+    def component(self, d: dict, key: str) -> Component:
+        fmu = self.string(d, f"{key}.fmu", "fmu")
+        params = d.get("parameters", {})
+        if not isinstance(params, dict):
+            raise self.fail(f"{key}.parameters", f"must be a table, got {type(params).__name__}")
+        for name, value in params.items():
+            k = f"{key}.parameters.{name}"
+            if isinstance(value, float) and not math.isfinite(value):
+                raise self.fail(k, f"must be finite, got {value!r}")
+            if not isinstance(value, (bool, int, float, str)):
+                raise self.fail(k, f"must be a number, boolean or string, got {type(value).__name__}")
+        design = self.string(d, f"{key}.design", "design", required=False)
+        design_path = None
+        if design is not None:
+            design_path = self.path(design)
+            if not design_path.is_file():
+                raise self.fail(f"{key}.design", f"file {design_path} does not exist")
+        return Component(fmu=fmu, parameters=params, design=design_path)
+
+    def profile(self, value: Any, key: str, fixed_columns: tuple[str, ...] | None) -> Profile:
+        if isinstance(value, str):
+            rows, source = self.csv_rows(value, key), value
+        elif isinstance(value, list):
+            rows, source = value, "inline"
+        else:
+            raise self.fail(key, "must be an array of tables ([[" + key + "]]) or a CSV path")
+        if not rows:
+            raise self.fail(key, "must have at least one row")
+        columns: list[str] | None = None
+        times: list[float] = []
+        values: dict[str, list[float]] = {}
+        for i, row in enumerate(rows):
+            rk = f"{key}[{i}]"
+            if not isinstance(row, dict):
+                raise self.fail(rk, "must be a table with t_s and values")
+            if "t_s" not in row:
+                raise self.fail(f"{rk}.t_s", "missing")
+            names = sorted(set(row) - {"t_s"})
+            if fixed_columns is not None:
+                self.no_unknown(row, rk, {"t_s", *fixed_columns})
+                missing = [c for c in fixed_columns if c not in row]
+                if missing:
+                    raise self.fail(f"{rk}.{missing[0]}", "missing")
+            if not names:
+                raise self.fail(rk, "has no value besides t_s")
+            if columns is None:
+                columns = names
+            elif names != columns:
+                raise self.fail(rk, f"has columns {names}, the first row has {columns}: give every row the same")
+            t = self.number(row, f"{rk}.t_s", "t_s")
+            if times and t <= times[-1]:
+                raise self.fail(f"{rk}.t_s", f"times must increase strictly ({t!r} after {times[-1]!r})")
+            times.append(t)
+            for c in names:
+                values.setdefault(c, []).append(self.number(row, f"{rk}.{c}", c))
+        return Profile(times=tuple(times), columns={c: tuple(v) for c, v in values.items()}, source=source)
+
+    def csv_rows(self, text: str, key: str) -> list[dict]:
+        p = self.path(text)
+        try:
+            with open(p, newline="", encoding="utf-8") as fh:
+                reader = csv.DictReader(fh)
+                header = reader.fieldnames or []
+                rows = []
+                for line_no, rec in enumerate(reader, 2):
+                    row = {}
+                    for name, cell in rec.items():
+                        if name is None or cell is None:
+                            raise self.fail(key, f"{p} line {line_no}: wrong number of fields")
+                        try:
+                            row[name.strip()] = float(cell)
+                        except ValueError:
+                            raise self.fail(key, f"{p} line {line_no}, column {name}: not a number: {cell!r}") from None
+                    rows.append(row)
+        except OSError as exc:
+            raise self.fail(key, f"cannot read {p} ({exc.strerror or exc})") from None
+        except UnicodeDecodeError:
+            raise self.fail(key, f"{p} is not UTF-8 text") from None
+        if "t_s" not in [h.strip() for h in header]:
+            raise self.fail(key, f"{p}: needs a header with t_s")
+        return rows
+
+    def noise(self, d: dict) -> Noise:
+        seed = _seed(d["seed"], self.source, "noise.seed") if "seed" in d else 0
+        params = d.get("parameters", ["noise_seed"])
+        if not isinstance(params, list) or not all(isinstance(x, str) and x for x in params):
+            raise self.fail("noise.parameters", "must be a list of plant parameter names")
+        return Noise(seed=seed, parameters=tuple(params))
+
+    def expect(self, d: dict) -> Expect:
+        tube = None
+        if "tube_containment" in d:
+            x = d["tube_containment"]
+            if isinstance(x, bool):
+                tube = 1.0 if x else None
+            else:
+                tube = self.number(d, "expect.tube_containment", "tube_containment")
+                if not 0.0 <= tube <= 1.0:
+                    raise self.fail("expect.tube_containment", f"a fraction in [0, 1] (or true), got {tube!r}")
+        msf = d.get("max_solver_failures")
+        if msf is not None and (isinstance(msf, bool) or not isinstance(msf, int) or msf < 0):
+            raise self.fail("expect.max_solver_failures", f"must be an integer >= 0, got {msf!r}")
+        reference = self.string(d, "expect.reference", "reference", required=False)
+        ref_path = None
+        if reference is not None:
+            ref_path = self.path(reference)
+            if not ref_path.is_file():
+                raise self.fail("expect.reference", f"file {ref_path} does not exist")
+        tol = d.get("tolerances", {})
+        if not isinstance(tol, dict):
+            raise self.fail("expect.tolerances", "must be a table column = absolute tolerance")
+        tolerances = {c: self.number(tol, f"expect.tolerances.{c}", c) for c in tol}
+        for c, x in tolerances.items():
+            if x < 0:
+                raise self.fail(f"expect.tolerances.{c}", f"must be >= 0, got {x!r}")
+        if tolerances and ref_path is None:
+            raise self.fail("expect.tolerances", "given without expect.reference")
+        return Expect(constraints=self.boolean(d, "expect.constraints", "constraints"), tube_containment=tube,
+                      observer_set=self.boolean(d, "expect.observer_set", "observer_set"),
+                      max_solver_failures=msf, certified=self.boolean(d, "expect.certified", "certified"),
+                      setpoint_refused=self.boolean(d, "expect.setpoint_refused", "setpoint_refused"),
+                      reference=ref_path, tolerances=tolerances)
