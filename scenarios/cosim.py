@@ -179,6 +179,7 @@ def run_one(job: dict, seed: int) -> dict:
     strings: dict[str, str] = {}
     wall0 = time.perf_counter()
     result = {"seed": seed, "status": "ok", "error": None}
+    init_s = None
     try:
         for role in ("plant", "controller"):
             fmus[role] = _Fmu(role, job["fmus"][role], log, callbacks)
@@ -200,6 +201,7 @@ def run_one(job: dict, seed: int) -> dict:
             f.call("exitInitializationMode", t0)
         for name in job["strings"]:
             strings[name] = ctrl.slave.getString([ctrl.vars[name].valueReference])[0].decode("utf-8", "replace")
+        init_s = time.perf_counter() - wall0
         get_plant, get_ctrl = plant.getter(job["plant_outputs"]), ctrl.getter(job["controller_outputs"])
         ctrl_row = None
         for j in range(n + 1):
@@ -235,8 +237,10 @@ def run_one(job: dict, seed: int) -> dict:
         for f in fmus.values():
             f.close()
     rows = len(columns["time_s"])
-    result.update(columns={c: v[:rows] for c, v in columns.items()}, strings=strings, log=log.messages,
-                  log_dropped=log.dropped, wall_s=time.perf_counter() - wall0, modules=_bundled_origins())
+    wall = time.perf_counter() - wall0
+    result.update(init_s=init_s, loop_s=None if init_s is None else wall - init_s,
+                  unzip_dirs={role: str(f.unzip) for role, f in fmus.items()}, columns={c: v[:rows] for c, v in columns.items()}, strings=strings, log=log.messages,
+                  log_dropped=log.dropped, wall_s=wall, modules=_bundled_origins())
     return result
 
 

@@ -98,8 +98,8 @@ class Resolved:
         sc = self.scenario
         return {
             "t0": sc.experiment.start_s, "h": self.h, "m": self.m, "n": self.n_steps,
-            "fmus": {"plant": {"path": str(self.plant.path), "parameters": self.plant_parameters},
-                     "controller": {"path": str(self.controller.path), "parameters": self.controller_parameters}},
+            "fmus": {"plant": {"path": str(self.plant.path.resolve()), "parameters": self.plant_parameters},
+                     "controller": {"path": str(self.controller.path.resolve()), "parameters": self.controller_parameters}},
             "seed_parameters": list(sc.noise.parameters), "seeds": [int(s) for s in seeds],
             "setpoint": sc.setpoint.to_dict(), "disturbance": sc.disturbance.to_dict() if sc.disturbance else None,
             "plant_outputs": plant_out, "controller_outputs": ctrl_out, "strings": strings,

@@ -150,6 +150,16 @@ def _stats(x: np.ndarray) -> dict:
             "max": float(np.max(x)), "mean": float(np.mean(x))}
 
 
+def _origins(modules: dict, unzip_dirs: dict, res: Resolved) -> dict:
+    """Which FMU each project package the FMUs imported came from ("host" = not bundled code)."""
+    names = {"plant": res.plant.path.name, "controller": res.controller.path.name}
+    out = {}
+    for mod, file in modules.items():
+        owner = next((names[r] for r, d in unzip_dirs.items() if file.startswith(str(d))), "host")
+        out[mod] = owner
+    return out
+
+
 def _defaults(ref) -> dict:
     out = {}
     for n, v in ref.variables.items():
@@ -198,10 +208,13 @@ def build_report(res: Resolved, raw: dict, wall_s: float) -> tuple[dict, dict]:
                         "design_sha256": ref.design_sha256,
                         "parameters": res.plant_parameters if role == "plant" else res.controller_parameters}
                  for role, ref in (("plant", res.plant), ("controller", res.controller))},
-        "bundled_code": modules,
+        "bundled_code": _origins(modules, raw.get("unzip_dirs", {}), res),
         "fmu_log": raw.get("log", []), "fmu_log_dropped": raw.get("log_dropped", 0),
-        "wall_s": wall_s, "cosim_wall_s": raw.get("wall_s"),
-        "real_time_factor": simulated / raw["wall_s"] if raw.get("wall_s") else None,
+        "wall_s": wall_s, "cosim_wall_s": raw.get("wall_s"), "fmu_setup_s": raw.get("init_s"),
+        "loop_s": raw.get("loop_s"),
+        # simulated time / wall time of the stepping loop (FMU instantiation and solver set-up excluded)
+        "real_time_factor": simulated / raw["loop_s"] if raw.get("loop_s") else None,
+        "real_time_factor_total": simulated / wall_s if wall_s else None,
     }
     return _clean(report), trace
 
