@@ -98,7 +98,8 @@ def _summary(margin, bad, rows, times, guaranteed, basis, unit) -> dict:
             "worst_margin": worst if math.isfinite(worst) else None, "worst_sample": int(rows[i]) if n else None,
             "worst_time_s": float(times[i]) if n else None, "first_violation_sample":
                 int(rows[int(np.argmax(bad))]) if np.any(bad) else None,
-            "guaranteed": bool(guaranteed), "basis": basis, "unit": unit}
+            "guaranteed": bool(guaranteed), "basis": basis, "unit": unit,
+            "violation_samples": [int(r) for r in np.asarray(rows)[bad]]}
 
 
 def _states(tr: dict, prefix: str, rows) -> np.ndarray | None:
@@ -178,6 +179,18 @@ def tracking(trace: dict, m: int, ts: float) -> dict:
     return {"signal": output_signal(trace), "settling_band": SETTLING_BAND, "segments": segs,
             "refused_setpoints": [s["y_ref"] for s in segs if not s["accepted"]],
             "iae_total": float(sum(s["iae"] for s in segs))}
+
+
+def per_segment(checks: dict, profile, ts: float, t0: float, samples: int) -> list[dict]:
+    """Violations of every check inside each row's time window of a profile (e.g. disturbances)."""
+    out = []
+    for i, t in enumerate(profile.times):
+        a = max(0, math.ceil((t - t0) / ts - 1e-9))
+        b = samples if i + 1 == len(profile.times) else math.ceil((profile.times[i + 1] - t0) / ts - 1e-9)
+        values = {c: v[i] for c, v in profile.columns.items()}
+        out.append({"t_start_s": t, **values, "samples": int(max(b - a, 0)),
+                    "violations": {k: sum(1 for r in c["violation_samples"] if a <= r < b) for k, c in checks.items()}})
+    return out
 
 
 def compare_reference(trace: dict, reference: dict, tolerances: dict) -> dict:

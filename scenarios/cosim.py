@@ -85,7 +85,11 @@ class _Fmu:
         self.slave = FMU2Slave(guid=self.md.guid, unzipDirectory=self.unzip,
                                modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=role)
         self.instantiated = False
-        self.slave.instantiate(visible=False, callbacks=callbacks, loggingOn=True)
+        try:
+            self.slave.instantiate(visible=False, callbacks=callbacks, loggingOn=True)
+        except Exception:  # fmpy raises a plain Exception when fmi2Instantiate returns NULL
+            shutil.rmtree(self.unzip, ignore_errors=True)
+            raise FmuFailure(role, "fmi2Instantiate", "NULL", 0.0, log.last_problem(role)) from None
         self.instantiated = True
 
     def call(self, name: str, t: float, *args, **kwargs):
@@ -181,7 +185,9 @@ def run_one(job: dict, seed: int) -> dict:
     result = {"seed": seed, "status": "ok", "error": None}
     init_s = None
     try:
-        for role in ("plant", "controller"):
+        # the controller first: pythonfmu shares one interpreter, and a package two FMUs bundle
+        # (fmu_controller) is imported once, from the first FMU; the controller's copy is the larger
+        for role in ("controller", "plant"):
             fmus[role] = _Fmu(role, job["fmus"][role], log, callbacks)
         plant, ctrl = fmus["plant"], fmus["controller"]
         for f in (plant, ctrl):

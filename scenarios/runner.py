@@ -40,7 +40,7 @@ import numpy as np
 from fmu_controller import __version__
 from fmu_controller.errors import InputError, RuntimeFailure
 from fmu_controller.fileio import ensure_folder, write_text_atomic
-from scenarios.checks import compare_reference, evaluate_expectations, run_checks, theory_for, tracking
+from scenarios.checks import compare_reference, evaluate_expectations, per_segment, run_checks, theory_for, tracking
 from scenarios.resolve import Resolved, resolve
 from scenarios.schema import Scenario, load_scenario, scenario_from_dict
 from scenarios.traces import read_trace, write_trace
@@ -198,6 +198,8 @@ def build_report(res: Resolved, raw: dict, wall_s: float) -> tuple[dict, dict]:
         "passed": bool(passed), "exit_code": exit_code, "complete": bool(complete), "error": error,
         "expectations": expectations, "checks": checks, "theory": {"covered": theory.covered, "basis": theory.basis},
         "tracking": track,
+        "disturbance_segments": per_segment(checks, sc.disturbance, res.ts, sc.experiment.start_s,
+                                            res.n_steps // res.m + 1) if sc.disturbance and checks else [],
         "solve_time_s": _stats(trace.get("solve_time_s", np.array([]))[::res.m]),
         "solver_failures": int(trace["solver_failures"][-1]) if "solver_failures" in trace and len(trace["time_s"])
         else None,
