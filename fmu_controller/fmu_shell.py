@@ -49,6 +49,8 @@ from typing import Any
 from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variability, Integer, Real, String
 from pythonfmu.enums import Fmi2Status
 
+from fmu_controller import __version__
+
 #: relative tolerance on communication points and step sizes
 TIME_TOL = 1e-9
 
@@ -102,6 +104,7 @@ class FmuShell(Fmi2Slave):
     attributes pythonfmu reads (author, description, log_categories) and ``STATE_ATTRS``."""
 
     author = "rnnmpc"
+    version = __version__
     log_categories = {"logStatusError": "refused calls and steps, invalid parameters (fmi2Discard)",
                       "logStatusWarning": "ignored parameter changes, degraded operation",
                       "logEvents": "initialization and sample events"}

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import zipfile
 
 import numpy as np
@@ -290,9 +291,10 @@ def children():
     return out
 
 
-def test_many_instances_in_a_row_leave_no_process_and_no_open_file(tube_nmpc_fmu):
+def test_instances_in_a_row_leave_no_process_and_no_open_file(tube_nmpc_fmu):
+    """4 here (0.7 s each); tests/benchmarks/bench_fmu_loops.py runs 50."""
     kids, fds = set(children()), len(os.listdir("/proc/self/fd"))
-    for i in range(50):
+    for i in range(4):
         c = Slave(tube_nmpc_fmu, params={"y_ref0": 7.0, "horizon": 3})
         c.set({"y": 7.0, "y_ref": 7.0})
         c.f.doStep(0.0, TS)
@@ -300,6 +302,7 @@ def test_many_instances_in_a_row_leave_no_process_and_no_open_file(tube_nmpc_fmu
             c.close()
         else:  # freed without terminate: the instance is released when the host frees it
             c.f.freeInstance()
+            shutil.rmtree(c.unz, ignore_errors=True)
     assert set(children()) <= kids
     assert len(os.listdir("/proc/self/fd")) <= fds
 

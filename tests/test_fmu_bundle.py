@@ -1,0 +1,112 @@
+"""The FMUs are self-contained: in a fresh interpreter whose import system refuses cvxpy,
+clarabel (and, for the controller, scipy) and this repository's packages, with a PYTHONPATH
+without the project and a working folder outside it, TubeNmpc.fmu and RnnPlant.fmu load their
+bundled code from the FMU's resources folder and compute the same numbers as the
+repository's code in this process."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import plant_models  # noqa: F401  (imported before any FMU load)
+from fmu_controller.runtime.controller import ControllerSettings, OutputFeedbackController
+from fmu_controller.runtime.design_data import DEFAULT_DESIGN, load_design_for_runtime
+from plant_models.rnn_plant import RnnPlant
+
+pytestmark = pytest.mark.fmu
+ROOT = Path(__file__).resolve().parents[1]
+TS = 15.0
+
+HOST = r'''
+import importlib.abc, importlib.machinery, json, sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+
+fmu_path, blocked, steps = sys.argv[1], sys.argv[2].split(","), int(sys.argv[3])
+repo = sys.argv[4]
+unz = str(extract(fmu_path))
+
+class Block(importlib.abc.MetaPathFinder):
+    """Refuse the blocked distributions and any project package not found in the FMU."""
+    def find_spec(self, name, path=None, target=None):
+        top = name.split(".")[0]
+        if top in blocked:
+            raise ModuleNotFoundError(f"blocked: {name}")
+        if top in ("fmu_controller", "plant_models"):
+            spec = importlib.machinery.PathFinder.find_spec(name, path)
+            if spec is None or not str(spec.origin).startswith(unz):
+                raise ModuleNotFoundError(f"blocked outside the FMU: {name}")
+            return spec
+        return None
+
+sys.meta_path.insert(0, Block())
+sys.path[:] = [p for p in sys.path if p.rstrip("/") != repo.rstrip("/")]  # the editable install
+md = read_model_description(fmu_path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+f = FMU2Slave(guid=md.guid, unzipDirectory=unz, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="x")
+f.instantiate(loggingOn=False)
+f.setupExperiment(startTime=0.0, stopTime=steps * 15.0)
+f.enterInitializationMode()
+f.exitInitializationMode()
+out_name = "u" if "u" in vr and md.coSimulation.modelIdentifier == "TubeNmpc" else "y"
+trace = [f.getReal([vr[out_name]])[0]]
+for k in range(steps):
+    if out_name == "u":
+        f.setReal([vr["y"], vr["y_ref"]], [7.0 + 0.02 * k, 7.3])
+    else:
+        f.setReal([vr["u"]], [15.0 + 0.1 * k])
+    f.doStep(k * 15.0, 15.0)
+    trace.append(f.getReal([vr[out_name]])[0])
+f.terminate()
+f.freeInstance()
+mods = {n: getattr(m, "__file__", None) for n, m in sys.modules.items() if n.split(".")[0] in ("fmu_controller", "plant_models")}
+print(json.dumps({"trace": trace, "modules": mods, "unz": unz,
+                  "loaded": sorted(n for n in ("cvxpy", "clarabel", "scipy") if n in sys.modules)}))
+'''
+
+
+def run_host(fmu, blocked, steps, tmp_path):
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    proc = subprocess.run([sys.executable, "-c", HOST, fmu, ",".join(blocked), str(steps), str(ROOT)],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_controller_fmu_runs_without_cvxpy_clarabel_scipy_or_the_repository(tube_nmpc_fmu, tmp_path):
+    with zipfile.ZipFile(tube_nmpc_fmu) as zf:
+        names = zf.namelist()
+    assert not any(n.startswith(f"resources/fmu_controller/{p}") for n in names for p in ("design", "analysis", "cli"))
+    res = run_host(tube_nmpc_fmu, ["cvxpy", "clarabel", "scipy"], 4, tmp_path)
+    assert res["loaded"] == []
+    assert res["modules"] and all(f is None or f.startswith(res["unz"]) for f in res["modules"].values())
+    assert "fmu_controller.runtime.controller" in res["modules"]
+    controller = OutputFeedbackController(load_design_for_runtime(DEFAULT_DESIGN).data, ControllerSettings(),
+                                          y_ref0=7.0)
+    try:
+        ref = [float(controller.control(7.0).u[0])]
+        for k in range(4):
+            controller.observe(7.0 + 0.02 * k)
+            ref.append(float(controller.control(7.3).u[0]))
+    finally:
+        controller.close()
+    np.testing.assert_allclose(res["trace"], ref, rtol=0, atol=1e-12)
+
+
+def test_rnn_plant_fmu_runs_without_cvxpy_clarabel_or_the_repository(rnn_plant_fmu, tmp_path):
+    res = run_host(rnn_plant_fmu, ["cvxpy", "clarabel"], 5, tmp_path)
+    assert not {"cvxpy", "clarabel"} & set(res["loaded"])
+    assert all(f is None or f.startswith(res["unz"]) for f in res["modules"].values())
+    plant = RnnPlant(load_design_for_runtime(DEFAULT_DESIGN).data.model, 15.55, 0.0, 0.01, 0)
+    ref = [plant.y]
+    for k in range(5):
+        plant.step(15.0 + 0.1 * k)
+        ref.append(plant.y)
+    np.testing.assert_allclose(res["trace"], ref, rtol=0, atol=1e-12)
