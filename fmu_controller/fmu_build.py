@@ -7,12 +7,14 @@ path of ``<out_dir>/<model_identifier>.fmu``. The list of FMUs the project ships
 
 Steps:
 
-1. Stage the entry script and exactly the project modules it imports, directly or through
-   other project modules (``bundle_closure``: a static scan of every ``import`` statement,
-   also those inside functions, over the packages named in ``FmuSpec.packages``; each
-   package's ``__init__.py`` comes along), plus the data files of ``FmuSpec.resources``. So
-   the controller FMU carries the runtime and what it imports, never the design, analysis or
-   CLI code. Then run ``pythonfmu.builder.FmuBuilder.build_FMU`` on the stage
+1. Stage the entry script and exactly the project modules it imports -- and those the
+   entry scripts of the FMUs built with it import (``FmuSpec.shared_scripts``: one package set
+   for all FMUs of a build, whatever the order in which a host loads them) -- directly or
+   through other project modules (``bundle_closure``: a static scan of every ``import``
+   statement, also those inside functions, over the packages named in ``FmuSpec.packages``;
+   each package's ``__init__.py`` comes along), plus the data files of ``FmuSpec.resources``.
+   So the FMUs carry the runtime, the RNN model and the plant code they import, never the
+   design, analysis or CLI code. Then run ``pythonfmu.builder.FmuBuilder.build_FMU`` on the stage
    (``needsExecutionTool=false`` by default, so PyFMI-style importers accept the FMU).
 2. Instantiate the slave class in this process from the built FMU's ``resources/`` (as
    pythonfmu's builder does, ``instance_name="dummyInstance"``) and read its getters: these are
@@ -108,12 +110,18 @@ class FmuSpec:
     ``script`` is relative to the source root; the project modules it imports from
     ``packages`` are bundled (``bundle_closure``) under ``resources/<package>/``.
     ``resources`` maps a path inside ``resources/`` (e.g. ``design/design.json``) to a file.
+    ``shared_scripts`` are the entry scripts of the FMUs built together with this one: their
+    imports are bundled too, so that every FMU of one build carries the same package files.
+    pythonfmu runs all FMUs of a process in one interpreter, and the first FMU that imports a
+    package provides it to all the others: with different subsets, the order of instantiation
+    would decide whether a module is found.
     """
 
     model_identifier: str
     script: str
     packages: tuple[str, ...] = ("fmu_controller", "plant_models")
     resources: Mapping[str, str] = field(default_factory=dict)
+    shared_scripts: tuple[str, ...] = ()
     stop_time: float = 1.0
     step_size: float = 1.0
     start_time: float = 0.0
@@ -224,7 +232,7 @@ def _pythonfmu_build(spec: FmuSpec, root: Path, tmp: Path) -> tuple[Path, dict[s
         raise RuntimeFailure(f"{spec.model_identifier}: entry script {src_script} does not exist")
     script = stage / src_script.name
     shutil.copy2(src_script, script)
-    files = bundle_closure(src_script, root, spec.packages)
+    files = sorted({f for s in (spec.script, *spec.shared_scripts) for f in bundle_closure(root / s, root, spec.packages)})
     for rel in files:
         if root / rel == src_script:
             continue

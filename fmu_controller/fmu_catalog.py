@@ -10,6 +10,7 @@ the design model's sample time; PhPlant.fmu's is the paper's 15 s.
 """
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from pathlib import Path
@@ -55,9 +56,12 @@ def rnn_plant_spec(design: str | os.PathLike = DEFAULT_DESIGN) -> FmuSpec:
 
 
 def all_specs(design: str | os.PathLike | None = None) -> tuple[FmuSpec, ...]:
-    """Every FMU, in build order."""
+    """Every FMU, in build order; each bundles the package files all of them import (see
+    ``FmuSpec.shared_scripts``)."""
     d = DEFAULT_DESIGN if design is None else Path(design)
-    return (tube_nmpc_spec(d), PH_PLANT, rnn_plant_spec(d))
+    specs = (tube_nmpc_spec(d), PH_PLANT, rnn_plant_spec(d))
+    scripts = tuple(s.script for s in specs)
+    return tuple(dataclasses.replace(s, shared_scripts=tuple(x for x in scripts if x != s.script)) for s in specs)
 
 
 def build_all(out_dir: str | os.PathLike, design: str | os.PathLike | None = None) -> list[Path]:

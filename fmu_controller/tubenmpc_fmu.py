@@ -13,7 +13,8 @@ Variables (declared once in ``variables``):
   outputs     u (applied input), u_nominal (u~), u_tube_lower/upper (u~ + K E(P_c/gamma_c)) [ml/s];
               y_nominal (C x~), y_target (setpoint tracked now: the governor's intermediate
               target or y_ref), y_tube_lower/upper (C x~ + C(E(P_c/gamma_c) + E(P_o/gamma_o))) [pH];
-              x_hat_1 .. x_hat_n (observer estimate used for u, normalised model units);
+              x_hat_1 .. x_hat_n (observer estimate used for u) and x_nominal_1 .. x_nominal_n
+              (nominal state x~ of the plan), both in normalised model units;
               solver_status (code: 0 optimal, 1 second solver, 2 setpoint pending, 3 fallback,
               4 infeasible, 5 static law, 6 no setpoint), status_text, solver_failures
               (cumulative fallback steps), solve_time_s (timing: exclude from trace comparisons),
@@ -73,6 +74,8 @@ def variables(n: int) -> tuple[Var, ...]:
         out("y_tube_lower", "Real", "lower end of the output tube C x~ + C(E_c + E_o)", unit="pH"),
         out("y_tube_upper", "Real", "upper end of the output tube C x~ + C(E_c + E_o)", unit="pH"),
         *(out(f"x_hat_{i}", "Real", f"observer estimate x_hat_{i} used for u (normalised model units)", unit="1")
+          for i in range(1, n + 1)),
+        *(out(f"x_nominal_{i}", "Real", f"nominal state x~_{i} of the plan (normalised model units)", unit="1")
           for i in range(1, n + 1)),
         out("solver_status", "Integer", "0 optimal, 1 second solver, 2 setpoint pending, 3 fallback, "
             "4 infeasible, 5 static law, 6 no setpoint", min=0, max=6),
@@ -151,6 +154,7 @@ class TubeNmpc(FmuShell):
         out = {name: first(getattr(r, name)) for name in _REALS_U + _REALS_Y if name != "y_target"}
         out["y_target"] = first(getattr(r, "y_target", r.y_ref))
         out.update({f"x_hat_{i}": float(v) for i, v in enumerate(np.asarray(r.x_hat, float), 1)})
+        out.update({f"x_nominal_{i}": float(v) for i, v in enumerate(np.asarray(r.x_nominal, float), 1)})
         text = r.status + (f" [{', '.join(r.flags)}]" if r.flags else "") + (f": {r.message}" if r.message else "")
         out.update(solver_status=int(r.code), status_text=text, solver_failures=int(r.solver_failures),
                    solve_time_s=float(r.solve_time_s), certified=bool(r.certified), design_sha256=self._sha)

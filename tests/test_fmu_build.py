@@ -75,9 +75,9 @@ def test_model_structure_and_capabilities(md, fmu):
         assert zf.read("resources/slavemodule.txt").decode() == "phplant_fmu"
     assert {"binaries/linux64/PhPlant.so", "resources/phplant_fmu.py", "resources/plant_models/ph_plant.py",
             "resources/plant_models/noise.py", "resources/fmu_controller/fmu_shell.py"} <= set(names)
-    # only what the adapter imports: no RNN, runtime or design code in the pH plant
-    assert not any(n.startswith(("resources/fmu_controller/rnn", "resources/fmu_controller/runtime",
-                                 "resources/fmu_controller/design", "resources/plant_models/datagen")) for n in names)
+    # what the three FMUs' adapters import (one package set per build), never design, CLI or analysis
+    assert not any(n.startswith(("resources/fmu_controller/design", "resources/fmu_controller/cli",
+                                 "resources/fmu_controller/analysis", "resources/plant_models/datagen")) for n in names)
     assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
     assert "resources/plant_models/phplant_fmu.py" not in names
 

@@ -24,8 +24,31 @@ pytestmark = pytest.mark.fmu
 ROOT = Path(__file__).resolve().parents[1]
 TS = 15.0
 
-HOST = r'''
-import importlib.abc, importlib.machinery, json, sys
+BLOCK = r'''
+import importlib.abc, importlib.machinery, sys
+
+
+def install_block(allowed, blocked, repo):
+    """Refuse the blocked distributions, and project packages found outside the FMUs' folders
+    (the repository, its editable install)."""
+    class Block(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path=None, target=None):
+            top = name.split(".")[0]
+            if top in blocked:
+                raise ModuleNotFoundError(f"blocked: {name}")
+            if top in ("fmu_controller", "plant_models"):
+                spec = importlib.machinery.PathFinder.find_spec(name, path)
+                if spec is None or not any(str(spec.origin).startswith(a) for a in allowed):
+                    raise ModuleNotFoundError(f"blocked outside the FMU: {name}")
+                return spec
+            return None
+
+    sys.meta_path.insert(0, Block())
+    sys.path[:] = [p for p in sys.path if p.rstrip("/") != repo.rstrip("/")]  # the editable install
+'''
+
+HOST = BLOCK + r'''
+import json
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
@@ -33,21 +56,7 @@ fmu_path, blocked, steps = sys.argv[1], sys.argv[2].split(","), int(sys.argv[3])
 repo = sys.argv[4]
 unz = str(extract(fmu_path))
 
-class Block(importlib.abc.MetaPathFinder):
-    """Refuse the blocked distributions and any project package not found in the FMU."""
-    def find_spec(self, name, path=None, target=None):
-        top = name.split(".")[0]
-        if top in blocked:
-            raise ModuleNotFoundError(f"blocked: {name}")
-        if top in ("fmu_controller", "plant_models"):
-            spec = importlib.machinery.PathFinder.find_spec(name, path)
-            if spec is None or not str(spec.origin).startswith(unz):
-                raise ModuleNotFoundError(f"blocked outside the FMU: {name}")
-            return spec
-        return None
-
-sys.meta_path.insert(0, Block())
-sys.path[:] = [p for p in sys.path if p.rstrip("/") != repo.rstrip("/")]  # the editable install
+install_block([unz], blocked, repo)
 md = read_model_description(fmu_path)
 vr = {v.name: v.valueReference for v in md.modelVariables}
 f = FMU2Slave(guid=md.guid, unzipDirectory=unz, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="x")
@@ -110,3 +119,38 @@ def test_rnn_plant_fmu_runs_without_cvxpy_clarabel_or_the_repository(rnn_plant_f
         plant.step(15.0 + 0.1 * k)
         ref.append(plant.y)
     np.testing.assert_allclose(res["trace"], ref, rtol=0, atol=1e-12)
+
+
+ORDER_HOST = BLOCK + r'''
+import json
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+loaded, repo, paths = [], sys.argv[1], sys.argv[2:]
+dirs = [str(extract(p)) for p in paths]
+install_block(dirs, ["cvxpy", "clarabel"], repo)
+for path, unz in zip(paths, dirs):
+    md = read_model_description(path)
+    f = FMU2Slave(guid=md.guid, unzipDirectory=unz, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=md.coSimulation.modelIdentifier)
+    f.instantiate(loggingOn=False)
+    f.setupExperiment(startTime=0.0, stopTime=150.0)
+    f.enterInitializationMode()
+    f.exitInitializationMode()
+    f.doStep(0.0, 15.0)
+    loaded.append(f)
+print(json.dumps([m for m in ("fmu_controller.runtime.controller", "plant_models.rnn_plant", "plant_models.ph_plant")
+                  if m in sys.modules]))
+for f in loaded:
+    f.terminate()
+    f.freeInstance()
+'''
+
+
+@pytest.mark.parametrize("order", [("RnnPlant", "PhPlant", "TubeNmpc"), ("PhPlant", "TubeNmpc", "RnnPlant")])
+def test_fmus_of_one_build_load_in_any_order_in_one_interpreter(fmu_dir, tmp_path, order):
+    """pythonfmu shares one interpreter: the first FMU's bundled packages serve the others."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    proc = subprocess.run([sys.executable, "-c", ORDER_HOST, str(ROOT), *(str(fmu_dir / f"{n}.fmu") for n in order)],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(json.loads(proc.stdout.strip().splitlines()[-1])) == 3
