@@ -1,0 +1,89 @@
+"""Golden traces: the bundled scenarios' traces kept as CSV files for regression tests.
+
+A golden file is the trace of ``rnnmpc run`` with the scenario's own seed, without the timing
+columns, with a header naming the design hash, the package version, the scenario file's
+hash and the command that regenerates it. Golden files change only through that explicit
+command (``python -m scenarios.golden --out tests/golden``); tests compare against them with
+the named tolerances :data:`TOLERANCES` (absolute, per column; columns not named must match to
+:data:`DEFAULT_ATOL`).
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from scenarios import LIBRARY
+
+#: per-column absolute tolerances: the NLP solvers stop at a relative tolerance of 1e-7, so
+#: another CPU or BLAS may move u by more than a rounding error; y follows u through the plant
+TOLERANCES = {"u": 1e-5, "u_nominal": 1e-5, "u_tube_lower": 1e-5, "u_tube_upper": 1e-5, "u_applied": 1e-5,
+              "y": 1e-5, "pH": 1e-5, "y_true": 1e-5, "y_nominal": 1e-5, "y_tube_lower": 1e-5, "y_tube_upper": 1e-5}
+#: tolerance of every other numeric column (states, invariants, integers compare exactly within it)
+DEFAULT_ATOL = 1e-5
+#: the bundled scenarios that have golden traces
+SCENARIOS = ("ph_tracking", "ph_static", "rnn_matched", "ph_acid_disturbance", "ph_setpoint_out_of_range")
+REGENERATE = "python -m scenarios.golden --out tests/golden"
+
+
+def golden_columns(trace: dict) -> dict:
+    from scenarios.runner import TIMING_COLUMNS
+    return {c: v for c, v in trace.items() if c not in TIMING_COLUMNS}
+
+
+def compare(trace: dict, golden: dict, rows: int | None = None) -> list[str]:
+    """Problems (empty if none) of ``trace`` against the first ``rows`` rows of ``golden``."""
+    problems = []
+    n = len(golden["time_s"]) if rows is None else rows
+    if len(trace["time_s"]) != n:
+        return [f"{len(trace['time_s'])} rows, golden has {n}"]
+    for c, g in golden.items():
+        if c not in trace:
+            problems.append(f"column {c} missing")
+            continue
+        a, b = np.asarray(trace[c], float)[:n], np.asarray(g, float)[:n]
+        tol = TOLERANCES.get(c, DEFAULT_ATOL)
+        bad = ~((np.abs(a - b) <= tol) | (np.isnan(a) & np.isnan(b)))
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            problems.append(f"{c}: {int(np.count_nonzero(bad))} rows beyond {tol:g}, first row {i}: {a[i]!r} vs {b[i]!r}")
+    extra = sorted(set(golden_columns(trace)) - set(golden))
+    if extra:
+        problems.append(f"columns not in the golden trace: {', '.join(extra)}")
+    return problems
+
+
+def regenerate(out_dir: Path, build_dir: Path | None, names=SCENARIOS) -> list[Path]:
+    from fmu_controller import __version__
+    from fmu_controller.fileio import ensure_folder
+    from scenarios.runner import run_scenario
+    from scenarios.traces import write_trace
+
+    out = ensure_folder(out_dir)
+    paths = []
+    for name in names:
+        f = LIBRARY / f"{name}.toml"
+        res = run_scenario(f, build_dir=build_dir)
+        header = {"scenario": f"scenarios/{name}.toml", "scenario_sha256": hashlib.sha256(f.read_bytes()).hexdigest(),
+                  "seed": res.report["seed"], "design_sha256": res.report["design_sha256"],
+                  "package_version": __version__, "passed": res.passed, "regenerate": REGENERATE}
+        paths.append(write_trace(out / f"{name}.csv", golden_columns(res.trace), header))
+        print(f"{name}: {len(res.trace['time_s'])} rows, passed {res.passed} -> {paths[-1]}")
+    return paths
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m scenarios.golden", description="regenerate the golden traces")
+    p.add_argument("--out", required=True, help="folder of the golden CSV files (tests/golden)")
+    p.add_argument("--fmu-dir", default=None, help="FMU build folder (default build/fmus)")
+    p.add_argument("names", nargs="*", default=list(SCENARIOS), help="scenario names (default: all)")
+    a = p.parse_args(argv)
+    regenerate(Path(a.out), Path(a.fmu_dir) if a.fmu_dir else None, a.names)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
