@@ -21,7 +21,7 @@ Steps:
    the exact start values. The same instance gives the variables' units and bounds (its
    ``declared`` table, see fmu_controller.fmu_shell): they are declared once, in the adapter.
 3. Post-process ``modelDescription.xml``, because pythonfmu 0.7.0 cannot write any of this
-   (notes/fmi.md §1.6) and ``fmpy validate`` rejects what it writes:
+   and ``fmpy validate`` rejects what it writes:
 
    * ``<UnitDefinitions>`` with ``BaseUnit`` exponents and factors for every unit used
      (ml/s = 1e-6 m3/s, cm = 0.01 m, mol/l = 1000 mol/m3, s, and the dimensionless "pH");

@@ -34,8 +34,8 @@ input, step every FMU) this is exactly the paper's loop. Steps of Ts/m (integer 
 accepted: y and y_ref are latched at t_k, u is held and the next sample is computed by the
 step that reaches t_{k+1}; any other step size is refused. A non-finite or out-of-range y or
 y_ref is refused (fmi2Discard, logged, nothing changes); an inadmissible setpoint keeps the
-last admissible one (status text and a logStatusWarning say so). Solver fallbacks are logged
-as warnings. Solvers and the runtime's worker processes are released at fmi2Terminate and when
+last admissible one (status text and a logStatusWarning say so). Solver fallbacks and other
+degraded samples are logged as warnings when the status text changes. Solvers and the runtime's worker processes are released at fmi2Terminate and when
 the instance is freed or reset. get/set FMU state (and serialization: the snapshot is JSON)
 cover the observer, the plan and warm start, the target, the sample counter and the counters.
 """
@@ -145,8 +145,8 @@ class TubeNmpc(FmuShell):
         if self._clock.ends_period(t + h):
             y, y_ref = self._latched
             self._ctrl.observe(y)
+            self._clock.k += 1  # the sample computed now is k + 1 (rolled back with the rest on failure)
             self._take(self._ctrl.control(y_ref))
-            self._clock.k += 1
 
     def _take(self, r):
         """Keep the outputs of one StepResult (published by ``publish``) and log what needs it."""
@@ -158,7 +158,7 @@ class TubeNmpc(FmuShell):
         text = r.status + (f" [{', '.join(r.flags)}]" if r.flags else "") + (f": {r.message}" if r.message else "")
         out.update(solver_status=int(r.code), status_text=text, solver_failures=int(r.solver_failures),
                    solve_time_s=float(r.solve_time_s), certified=bool(r.certified), design_sha256=self._sha)
-        if r.code >= 2 or r.flags:
+        if (r.code >= 2 or r.flags) and text != self._out.get("status_text"):  # on change, not every sample
             self._log(f"sample {self._clock.k}: {text}", Fmi2Status.warning, "logStatusWarning")
         self._out = out
 

@@ -80,7 +80,7 @@ class RnnPlant(FmuShell):
             self._u_latched = float(self.u)
         if self._clock.ends_period(t + h):
             self._plant.step(self._u_latched)
-            self._clock.k += 1
+            self._clock.k += 1  # the sample published now is k + 1
 
     def publish(self):
         p = self._plant

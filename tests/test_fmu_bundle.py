@@ -154,3 +154,25 @@ def test_fmus_of_one_build_load_in_any_order_in_one_interpreter(fmu_dir, tmp_pat
                           cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert len(json.loads(proc.stdout.strip().splitlines()[-1])) == 3
+
+
+LOOP_HOST = r'''
+import json, sys
+sys.path.insert(0, sys.argv[1])  # tests/, for the fmu_loop helper (it imports no project code)
+from fmu_loop import jacobi_loop, slaves
+with slaves((sys.argv[2], {"params": {"u0": 15.55, "noise_amplitude": 0.01, "noise_seed": 4}}),
+            (sys.argv[3], {"params": {"y_ref0": 7.0}})) as (p, c):
+    trace = jacobi_loop(p, c, 12, lambda k: 7.0 if k < 6 else 7.4)
+print(json.dumps({k: v.tolist() for k, v in trace.items()}))
+'''
+
+
+def test_two_runs_in_separate_processes_are_identical(fmu, tube_nmpc_fmu, tmp_path):
+    """Determinism: the recorded trace holds no timing output (solve_time_s is not in it)."""
+    runs = []
+    for _ in range(2):
+        proc = subprocess.run([sys.executable, "-c", LOOP_HOST, str(Path(__file__).parent), fmu, tube_nmpc_fmu],
+                              cwd=tmp_path, capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        runs.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    assert "solve_time_s" not in runs[0] and runs[0] == runs[1]

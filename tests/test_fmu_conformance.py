@@ -193,3 +193,21 @@ def test_libcosimpy_jacobi_loop_equals_fmpys(fmu, tube_nmpc_fmu):
     del ex
     np.testing.assert_allclose(us, ref["u"][1:], rtol=0, atol=IMPORTER_TOL)
     np.testing.assert_allclose(ys, ref["y"][1:], rtol=0, atol=IMPORTER_TOL)
+
+
+def test_rnn_jacobi_loop_reproduces_the_python_objects(rnn_plant_fmu, tube_nmpc_fmu):
+    from fmu_controller.runtime.controller import ControllerSettings, OutputFeedbackController
+    from fmu_loop import CTRL_OUTS, python_loop
+
+    refs = lambda k: 7.0 if k < 6 else 7.4  # noqa: E731
+    params = {"w_amplitude": 0.02, "eta_amplitude": 0.01, "seed": 8}
+    with slaves((rnn_plant_fmu, {"params": params}), (tube_nmpc_fmu, {"params": {"y_ref0": 7.0}})) as (p, c):
+        trace = jacobi_loop(p, c, 15, refs)
+    plant = RnnPlant(DESIGN.data.model, 15.55, 0.02, 0.01, 8)
+    controller = OutputFeedbackController(DESIGN.data, ControllerSettings(), y_ref0=7.0)
+    try:
+        ref = python_loop(controller, plant.step, lambda: plant.y, 15, refs)
+    finally:
+        controller.close()
+    for name in ("y", *CTRL_OUTS, "x_hat"):
+        np.testing.assert_allclose(trace[name], ref[name], rtol=0, atol=1e-12, err_msg=name)
