@@ -1,0 +1,143 @@
+"""fmu_controller.fmu_shell without an FMI host: a small model shell driven through the methods
+pythonfmu calls (phases, refusals, rollback, logging, state, release) and SampleClock."""
+from __future__ import annotations
+
+import math
+
+import pytest
+from pythonfmu.enums import Fmi2Status
+
+from fmu_controller.fmu_shell import FmuShell, SampleClock, StepRefused, Var
+
+RELEASED = []
+
+
+class Counter(FmuShell):
+    """x += gain * u per step; ``u = 13`` makes advance raise after changing x (rollback test),
+    ``u = 7`` refuses the step."""
+
+    description = "test shell"
+    STATE_ATTRS = ("x",)
+
+    def declare(self):
+        self.x = 0.0
+        return (Var("u", "Real", "input", "input", start=1.0, min=0.0, max=100.0),
+                Var("gain", "Real", "parameter", "gain", start=2.0),
+                Var("y", "Real", "output", "x"))
+
+    def start(self):
+        if self.gain < 0:
+            raise ValueError("gain must be >= 0")
+
+    def advance(self, t, h):
+        if self.u == 7.0:
+            raise StepRefused("seven is refused")
+        self.x += self.gain * self.u
+        if self.u == 13.0:
+            raise RuntimeError("unlucky 13% of the time")
+
+    def publish(self):
+        self.y = self.x
+
+    def release(self):
+        RELEASED.append(self.instance_name)
+
+
+def started(**params):
+    s = Counter(instance_name="c")
+    s.setup_experiment(0.0, 10.0, None)
+    for k, v in params.items():
+        set_var(s, k, v)
+    s.enter_initialization_mode()
+    s.exit_initialization_mode()
+    return s
+
+
+def last(s):
+    return s.log_queue[-1].msg
+
+
+def set_var(s, name, value):
+    next(var for var in s.vars.values() if var.name == name).setter(value)
+
+
+def test_normal_steps_and_outputs():
+    s = started()
+    assert s.y == 0.0 and s.do_step(0.0, 1.0) and s.y == 2.0 and s.do_step(1.0, 1.0) and s.y == 4.0
+
+
+def test_calls_out_of_sequence_are_logged_and_refused():
+    s = Counter(instance_name="c")
+    assert not s.do_step(0.0, 1.0) and "exitInitializationMode" in last(s)
+    s.setup_experiment(0.0, 10.0, None)
+    s.exit_initialization_mode()  # without enter
+    assert "not allowed" in last(s) and not s.do_step(0.0, 1.0)
+    t = started()
+    t.enter_initialization_mode()
+    assert "enterInitializationMode is not allowed" in last(t)
+    t.setup_experiment(5.0, 6.0, None)
+    assert "ignored" in last(t) and t.do_step(0.0, 1.0)  # the experiment did not change
+    t.terminate()
+    assert not t.do_step(1.0, 1.0) and "terminated" in last(t)
+
+
+def test_refused_and_failing_steps_change_nothing_and_are_escaped():
+    s = started()
+    s.do_step(0.0, 1.0)
+    set_var(s, "u", 7.0)
+    assert not s.do_step(1.0, 1.0) and "seven is refused" in last(s) and s.x == 2.0
+    set_var(s, "u", 13.0)
+    assert not s.do_step(1.0, 1.0)
+    assert s.x == 2.0 and s.y == 2.0  # rolled back
+    assert "13%% of the time" in last(s) and s.log_queue[-1].status == Fmi2Status.error
+    set_var(s, "u", math.inf)
+    assert not s.do_step(1.0, 1.0) and "input u = inf: must be finite and >= 0.0 and <= 100.0" in last(s)
+    set_var(s, "u", 1.0)
+    assert s.do_step(1.0, 1.0) and s.y == 4.0
+
+
+def test_parameters_outputs_and_faults():
+    s = started()
+    set_var(s, "gain", 5.0)
+    assert s.gain == 2.0 and "fixed" in last(s) and s.log_queue[-1].status == Fmi2Status.warning
+    set_var(s, "y", 9.0)
+    assert s.y == 0.0 and "output" in last(s)
+    bad = started(gain=-1.0)
+    assert "gain must be >= 0" in last(bad)
+    assert not bad.do_step(0.0, 1.0) and "gain must be >= 0" in last(bad)
+
+
+def test_state_snapshot_and_restore():
+    s = started()
+    s.do_step(0.0, 1.0)
+    snap = s._get_fmu_state()
+    s.do_step(1.0, 1.0)
+    s._set_fmu_state(snap)
+    assert s.x == 2.0 and s.y == 2.0 and s.do_step(1.0, 1.0) and s.y == 4.0
+    s._set_fmu_state({"invalid": "earlier failure"})
+    assert "setFMUstate failed" in last(s) and not s.do_step(2.0, 1.0)
+
+
+def test_instance_is_released_when_the_last_reference_goes():
+    RELEASED.clear()
+    s = started()
+    s.instance_name = "gone"
+    del s  # no reference cycle: released at once, not at a later garbage collection
+    assert RELEASED == ["gone"]
+
+
+def test_var_declarations_are_checked():
+    with pytest.raises(ValueError, match="start"):
+        Var("p", "Real", "parameter", "no start")
+    with pytest.raises(ValueError, match="kind"):
+        Var("p", "Complex", "output", "x")
+    with pytest.raises(ValueError, match="description"):
+        Var("p", "Real", "output", "")
+
+
+@pytest.mark.parametrize("t, h, ok", [(0.0, 15.0, True), (0.0, 5.0, True), (10.0, 5.0, True), (0.0, 4.0, False),
+                                      (0.0, 30.0, False), (10.0, 7.5, False)])
+def test_sample_clock_accepts_ts_over_m_inside_one_period(t, h, ok):
+    c = SampleClock(0.0, 15.0)
+    assert (c.refusal(t, h) is None) == ok
+    assert c.starts_period(0.0) and not c.starts_period(5.0) and c.ends_period(15.0)
