@@ -1,0 +1,156 @@
+"""Batches: one scenario over many seeds (``rnnmpc run SCENARIO --seeds 1-100``).
+
+The scenario is validated and its FMUs resolved once; the seeds are split into chunks, and
+each chunk runs in its own fresh interpreter (:func:`scenarios.runner.execute`, so each FMU
+runs the code it bundles), either as local worker processes (default: one per core) or as
+tasks on a Dask cluster (``scheduler`` = its address; each task starts the same worker
+process on the Dask worker's machine). Each seed's run is deterministic, so both paths give
+identical results. The checks of every seed are computed here and aggregated into one
+report: per check the total violations, samples, the worst margin over all seeds with the
+seed and sample where it occurred; per seed its verdict and violation counts.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+from fmu_controller.errors import InputError
+from fmu_controller.fileio import ensure_folder, write_text_atomic
+from scenarios.resolve import resolve
+from scenarios.runner import as_scenario, build_report, execute
+from scenarios.schema import Scenario
+
+#: at most this many seeds per worker process (smaller chunks balance better, larger ones
+#: start fewer interpreters)
+MAX_CHUNK = 10
+
+
+def parse_seeds(text: str) -> list[int]:
+    """"1-100", "1,5,9" or "3-5,10" -> list of distinct non-negative integers, in order."""
+    seeds: list[int] = []
+    try:
+        for part in str(text).split(","):
+            part = part.strip()
+            if "-" in part:
+                a, b = (int(x) for x in part.split("-", 1))
+                if b < a:
+                    raise ValueError
+                seeds.extend(range(a, b + 1))
+            else:
+                seeds.append(int(part))
+    except ValueError:
+        raise InputError(f"--seeds: {text!r} is not a seed list such as 1-100 or 1,5,9") from None
+    if any(s < 0 or s >= 2**31 for s in seeds) or len(set(seeds)) != len(seeds) or not seeds:
+        raise InputError(f"--seeds: {text!r} must list distinct integers in [0, 2^31 - 1]")
+    return seeds
+
+
+def _execute_isolated(job: dict) -> dict:
+    """Task body (also on Dask workers): the chunk in a fresh interpreter."""
+    return execute(job, isolate=True)
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    name: str
+    report: dict
+    per_seed_reports: tuple
+
+    @property
+    def exit_code(self) -> int:
+        return int(self.report["exit_code"])
+
+    def write(self, out_dir: str | Path) -> Path:
+        out = ensure_folder(out_dir)
+        path = out / f"{self.name}_batch.json"
+        write_text_atomic(path, json.dumps(self.report, indent=1, allow_nan=False) + "\n")
+        return path
+
+    def summary(self) -> str:
+        r = self.report
+        lines = [f"{self.name}: {r['seeds_passed']}/{r['seeds']} seeds passed ({r['executor']}, {r['wall_s']:.1f} s)"]
+        for name, c in r["checks"].items():
+            lines.append(f"  {name:22s} violations {c['violations']:5d} over {c['samples']} samples, worst margin "
+                         f"{c['worst_margin']} (seed {c['worst_seed']}, sample {c['worst_sample']})")
+        return "\n".join(lines)
+
+
+def _aggregate(name: str, reports: list[dict], executor: str, wall_s: float) -> dict:
+    checks: dict[str, dict] = {}
+    for rep in reports:
+        for cname, c in rep["checks"].items():
+            agg = checks.setdefault(cname, {"violations": 0, "samples": 0, "seeds_with_violations": 0,
+                                            "worst_margin": None, "worst_seed": None, "worst_sample": None,
+                                            "guaranteed": c["guaranteed"], "basis": c["basis"]})
+            agg["violations"] += c["violations"]
+            agg["samples"] += c["samples"]
+            agg["seeds_with_violations"] += int(c["violations"] > 0)
+            wm = c["worst_margin"] if c["worst_margin"] is not None else -math.inf
+            if agg["worst_margin"] is None or wm < agg["worst_margin"]:
+                agg.update(worst_margin=wm, worst_seed=rep["seed"], worst_sample=c["worst_sample"])
+    for c in checks.values():
+        if c["worst_margin"] is not None and not math.isfinite(c["worst_margin"]):
+            c["worst_margin"] = None
+        c["fraction_inside"] = 1.0 - c["violations"] / c["samples"] if c["samples"] else None
+    per_seed = [{"seed": r["seed"], "passed": r["passed"], "exit_code": r["exit_code"],
+                 "error": (r["error"] or {}).get("message"),
+                 "violations": {k: c["violations"] for k, c in r["checks"].items()},
+                 "solver_failures": r["solver_failures"],
+                 "expectations_not_met": [e["key"] for e in r["expectations"] if not e["met"]]} for r in reports]
+    passed = all(r["passed"] for r in reports)
+    errors = any(r["exit_code"] == 3 for r in reports)
+    first = reports[0]
+    return {"schema": "rnnmpc.batch_report", "schema_version": 1, "name": name,
+            "scenario_file": first["scenario_file"], "design_sha256": first["design_sha256"],
+            "theory": first["theory"], "seeds": len(reports), "seeds_passed": sum(r["passed"] for r in reports),
+            "passed": passed, "exit_code": 3 if errors else (0 if passed else 1), "checks": checks,
+            "per_seed": per_seed, "executor": executor, "wall_s": wall_s}
+
+
+def run_batch(scenario: Scenario | str | Path | dict, seeds: list[int], workers: int | None = None,
+              scheduler: str | None = None, build_dir: str | Path | None = None, progress=None) -> BatchResult:
+    sc = as_scenario(scenario)
+    res = resolve(sc, build_dir)
+    progress = progress or (lambda done, total: None)
+    workers = workers or max(1, os.cpu_count() or 1)
+    size = max(1, min(MAX_CHUNK, math.ceil(len(seeds) / workers)))
+    chunks = [seeds[i:i + size] for i in range(0, len(seeds), size)]
+    jobs = [res.job(ch) for ch in chunks]
+    t0 = time.perf_counter()
+    raws: list[dict] = []
+    if scheduler:
+        from fmu_controller.analysis.roa import require_dask
+        distributed = require_dask()
+        try:
+            client = distributed.Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise InputError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+        try:
+            futs = [client.submit(_execute_isolated, job, pure=False) for job in jobs]
+            for f in distributed.as_completed(futs):
+                raws.extend(f.result()["runs"])
+                progress(len(raws), len(seeds))
+        finally:
+            client.close()
+        executor = f"dask {scheduler}"
+    else:
+        with ThreadPoolExecutor(max_workers=workers) as ex:  # each thread drives one worker process
+            futs = [ex.submit(_execute_isolated, job) for job in jobs]
+            for f in as_completed(futs):
+                raws.extend(f.result()["runs"])
+                progress(len(raws), len(seeds))
+        executor = f"{workers} local processes"
+    wall = time.perf_counter() - t0
+    raws.sort(key=lambda r: seeds.index(int(r["seed"])))
+    reports = []
+    for raw in raws:
+        rep, _ = build_report(res, raw, raw.get("wall_s") or 0.0)
+        rep.pop("fmu_log", None)  # kept per run only; a batch keeps verdicts and figures
+        reports.append(rep)
+    return BatchResult(name=sc.name, report=_aggregate(sc.name, reports, executor, wall),
+                       per_seed_reports=tuple(reports))
