@@ -184,6 +184,7 @@ def run_one(job: dict, seed: int) -> dict:
     wall0 = time.perf_counter()
     result = {"seed": seed, "status": "ok", "error": None}
     init_s = None
+    step_s = {"controller": 0.0, "plant": 0.0}   # wall time inside each FMU's doStep
     try:
         # the controller first: pythonfmu shares one interpreter, and a package two FMUs bundle
         # (fmu_controller) is imported once, from the first FMU; the controller's copy is the larger
@@ -234,9 +235,13 @@ def run_one(job: dict, seed: int) -> dict:
             if sample:
                 ctrl.set(t, {"y": y, "y_ref": _profile_value(job["setpoint"], t0 + (k + 1) * ts)["y_ref"]})
             plant.set(t, {"u": u, **dist})
+            c0 = time.perf_counter()
             if sample:
                 ctrl.call("doStep", t, currentCommunicationPoint=t, communicationStepSize=ts)
+            c1 = time.perf_counter()
             plant.call("doStep", t, currentCommunicationPoint=t, communicationStepSize=h)
+            step_s["controller"] += c1 - c0
+            step_s["plant"] += time.perf_counter() - c1
     except FmuFailure as exc:
         result.update(status="error", error=exc.to_dict())
     finally:
@@ -244,7 +249,7 @@ def run_one(job: dict, seed: int) -> dict:
             f.close()
     rows = len(columns["time_s"])
     wall = time.perf_counter() - wall0
-    result.update(init_s=init_s, loop_s=None if init_s is None else wall - init_s,
+    result.update(init_s=init_s, do_step_s=step_s, loop_s=None if init_s is None else wall - init_s,
                   unzip_dirs={role: str(f.unzip) for role, f in fmus.items()}, columns={c: v[:rows] for c, v in columns.items()}, strings=strings, log=log.messages,
                   log_dropped=log.dropped, wall_s=wall, modules=_bundled_origins())
     return result

@@ -213,7 +213,7 @@ def build_report(res: Resolved, raw: dict, wall_s: float) -> tuple[dict, dict]:
         "bundled_code": _origins(modules, raw.get("unzip_dirs", {}), res),
         "fmu_log": raw.get("log", []), "fmu_log_dropped": raw.get("log_dropped", 0),
         "wall_s": wall_s, "cosim_wall_s": raw.get("wall_s"), "fmu_setup_s": raw.get("init_s"),
-        "loop_s": raw.get("loop_s"),
+        "loop_s": raw.get("loop_s"), "do_step_s": raw.get("do_step_s"),
         # simulated time / wall time of the stepping loop (FMU instantiation and solver set-up excluded)
         "real_time_factor": simulated / raw["loop_s"] if raw.get("loop_s") else None,
         "real_time_factor_total": simulated / wall_s if wall_s else None,
