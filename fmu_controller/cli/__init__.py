@@ -25,6 +25,7 @@ COMMANDS: dict[str, str | None] = {
     "certify": "fmu_controller.cli.certify_cmd",
     "build": "fmu_controller.cli.build_cmd",
     "run": "fmu_controller.cli.run_cmd",
+    "export-ssp": "fmu_controller.cli.export_ssp_cmd",
     "roa": "fmu_controller.cli.roa_cmd",
     "bench": "fmu_controller.cli.bench_cmd",
 }
