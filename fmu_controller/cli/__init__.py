@@ -17,8 +17,8 @@ from plant_models.errors import PlantInputError, PlantNumericalError
 
 EXIT_OK, EXIT_CHECK, EXIT_INPUT, EXIT_RUNTIME = 0, 1, 2, 3
 
-#: sub-command name -> module under fmu_controller.cli (None: belongs to a later issue)
-COMMANDS: dict[str, str | None] = {
+#: sub-command name -> module under fmu_controller.cli
+COMMANDS: dict[str, str] = {
     "data": "fmu_controller.cli.data_cmd",
     "identify": "fmu_controller.cli.identify_cmd",
     "design": "fmu_controller.cli.design_cmd",
@@ -26,13 +26,10 @@ COMMANDS: dict[str, str | None] = {
     "build": "fmu_controller.cli.build_cmd",
     "run": "fmu_controller.cli.run_cmd",
     "export-ssp": "fmu_controller.cli.export_ssp_cmd",
+    "reproduce": "fmu_controller.cli.reproduce_cmd",
     "roa": "fmu_controller.cli.roa_cmd",
     "bench": "fmu_controller.cli.bench_cmd",
 }
-
-_PLANNED_HELP = {
-}
-
 
 class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error message and exit code 2."""
@@ -48,23 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name, module_name in COMMANDS.items():
-        if module_name is None:
-            p = sub.add_parser(name, help=_PLANNED_HELP[name], description=_PLANNED_HELP[name])
-            p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
-            p.set_defaults(_run=_not_available(name))
-            continue
         module = importlib.import_module(module_name)
         p = sub.add_parser(name, help=module.HELP, description=module.HELP)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
     return parser
-
-
-def _not_available(name: str):
-    def run(args: argparse.Namespace) -> int:
-        sys.stderr.write(f"rnnmpc {name}: not available yet in this version\n")
-        return EXIT_INPUT
-    return run
 
 
 def main(argv: list[str] | None = None) -> int:

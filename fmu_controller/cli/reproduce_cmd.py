@@ -1,0 +1,146 @@
+"""``rnnmpc reproduce --out DIR``: the paper's numerical section end to end, with a one-page summary.
+
+Steps (each the same code as its own command, outputs in DIR):
+
+1. ``rnnmpc data``      identification data from the pH plant        -> data.csv
+2. ``rnnmpc identify``  the RNN (8 states, 5 tanh neurons)            -> model.json
+3. ``rnnmpc design``    LMI design with the package's ph_design.toml  -> design.json
+4. ``rnnmpc certify``   every certificate re-verified in numpy
+5. ``rnnmpc build``     the three FMUs carrying that design            -> fmus/
+6. ``rnnmpc roa``       Fig. 2: static law vs NMPC N = 3 vs N = 10     -> roa/roa.json, roa.png
+7. ``rnnmpc run``       the bundled ph_tracking scenario on those FMUs -> run/ph_tracking.*
+
+then ``summary.md`` (Markdown, links the PNGs): identification fit, certificates, the region
+of attraction with the ordering static < N = 3 < N = 10, the tracking run's checks, and the
+time of every step. ``--model`` starts from an existing model artefact (skips 1-2). Exit 0
+when every step succeeded and the summary's checks hold, 1 when a check failed (the summary
+says which), 2 bad input, 3 a step's runtime failure.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import tomllib
+from pathlib import Path
+
+HELP = "the paper's numerical section end to end (data, identification, design, certificates, FMUs, RoA, tracking)"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, help="output folder (created)")
+    p.add_argument("--model", default=None, help="start from this model artefact (skip data and identification)")
+    p.add_argument("--samples", type=int, default=8000, help="identification samples (default 8000)")
+    p.add_argument("--starts", type=int, default=3, help="identification multi-start seeds (default 3)")
+    p.add_argument("--grid", type=int, default=20, help="region-of-attraction grid points per axis (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="seed of data and identification (default 0)")
+
+
+def _step(i: int, n: int, text: str) -> float:
+    sys.stderr.write(f"[{i}/{n}] {text}\n")
+    sys.stderr.flush()
+    return time.perf_counter()
+
+
+def run(args: argparse.Namespace) -> int:
+    from fmu_controller.cli import main as cli
+    from fmu_controller.errors import InputError, RuntimeFailure
+    from fmu_controller.fileio import ensure_folder, write_text_atomic
+
+    if args.grid < 2 or args.samples < 100 or args.starts < 1:
+        raise InputError("--grid >= 2, --samples >= 100 and --starts >= 1 are required")
+    if args.model is not None and not Path(args.model).is_file():
+        raise InputError(f"--model {args.model}: file does not exist")
+    out = ensure_folder(args.out)
+    design_cfg = Path(__file__).resolve().parents[1] / "artefacts" / "ph_design.toml"
+    times: dict[str, float] = {}
+    n = 7
+
+    def call(name: str, argv: list[str]) -> None:
+        rc = cli(argv)
+        if rc != 0:
+            raise (InputError if rc == 2 else RuntimeFailure)(f"step {name} ({' '.join(argv[:1])}) exited with {rc}")
+
+    model = Path(args.model) if args.model else out / "model.json"
+    if args.model is None:
+        t = _step(1, n, "identification data from the pH plant")
+        call("data", ["data", "--out", str(out / "data.csv"), "--samples", str(args.samples), "--seed", str(args.seed)])
+        times["data"] = time.perf_counter() - t
+        t = _step(2, n, "identification of the RNN")
+        call("identify", ["identify", "--data", str(out / "data.csv"), "--out", str(model), "--starts",
+                          str(args.starts), "--seed", str(args.seed)])
+        times["identify"] = time.perf_counter() - t
+    t = _step(3, n, "LMI design")
+    call("design", ["design", "--model", str(model), "--out", str(out / "design.json"), "--config", str(design_cfg)])
+    times["design"] = time.perf_counter() - t
+    t = _step(4, n, "certificates")
+    certify_rc = cli(["certify", str(out / "design.json")])
+    times["certify"] = time.perf_counter() - t
+    t = _step(5, n, "FMUs")
+    call("build", ["build", "--design", str(out / "design.json"), "--out", str(out / "fmus")])
+    times["build"] = time.perf_counter() - t
+    t = _step(6, n, "region of attraction (Fig. 2)")
+    roa_rc = cli(["roa", "--design", str(out / "design.json"), "--out", str(out / "roa"), "--grid", str(args.grid)])
+    if roa_rc not in (0, 1):
+        raise RuntimeFailure(f"step roa exited with {roa_rc}")
+    times["roa"] = time.perf_counter() - t
+    t = _step(7, n, "tracking run (ph_tracking through the FMUs)")
+    run_report = _tracking(out)
+    times["run"] = time.perf_counter() - t
+    summary, ok = _summary(out, model, certify_rc, run_report, times)
+    write_text_atomic(out / "summary.md", summary)
+    print(summary)
+    print(f"written: {out / 'summary.md'}")
+    return 0 if ok else 1
+
+
+def _tracking(out: Path) -> dict:
+    from scenarios import LIBRARY
+    from scenarios.runner import run_scenario
+    from scenarios.schema import scenario_from_dict
+
+    doc = tomllib.loads((LIBRARY / "ph_tracking.toml").read_text(encoding="utf-8"))
+    doc["plant"]["fmu"] = str((out / "fmus" / "PhPlant.fmu").resolve())
+    doc["controller"]["fmu"] = str((out / "fmus" / "TubeNmpc.fmu").resolve())
+    doc["controller"]["design"] = str((out / "design.json").resolve())
+    res = run_scenario(scenario_from_dict(doc, source=str(LIBRARY / "ph_tracking.toml"), base_dir=LIBRARY),
+                       build_dir=out / "fmus")
+    res.write(out / "run")
+    return res.report
+
+
+def _summary(out: Path, model: Path, certify_rc: int, run: dict, times: dict) -> tuple[str, bool]:
+    m = json.loads(model.read_text(encoding="utf-8"))
+    d = json.loads((out / "design.json").read_text(encoding="utf-8"))
+    roa = json.loads((out / "roa" / "roa.json").read_text(encoding="utf-8"))
+    fit = m.get("metrics", {}).get("test", {})
+    certs = d.get("certificates", [])
+    worst = min((c["min_eig"] for c in certs), default=float("nan"))
+    ff = roa["feasible_fraction"]
+    order = ff["static"] < ff["nmpc_N3"] < ff["nmpc_N10"]
+    lines = ["# Reproduction of the paper's numerical section", "",
+             f"Design `{d['content_sha256'][:12]}`, model `{m.get('content_sha256', '')[:12]}`; every step ran with "
+             "the package's own commands (see `rnnmpc reproduce --help`).", "",
+             "## Identification", "",
+             f"Test fit (NRMSE) {fit.get('nrmse_fit_percent', float('nan')):.2f} %, RMSE {fit.get('rmse', float('nan')):.4f} pH.",
+             "", "## Design and certificates", "",
+             f"{len(certs)} LMI certificates, smallest eigenvalue {worst:.3e} (>= -1e-9 required); "
+             f"`rnnmpc certify`: {'all hold' if certify_rc == 0 else 'FAILED (exit %d)' % certify_rc}.", "",
+             "## Region of attraction (Fig. 2)", "",
+             "| law | feasible fraction |", "|---|---|",
+             *(f"| {k} | {v:.4f} |" for k, v in ff.items()), "",
+             f"Ordering static < N = 3 < N = 10: **{'holds' if order else 'does NOT hold'}**.", "",
+             "![region of attraction](roa/roa.png)", "",
+             "## Tracking run (Figs. 3-4)", "",
+             f"`ph_tracking` through PhPlant.fmu + TubeNmpc.fmu: **{'passed' if run['passed'] else 'FAILED'}**.", "",
+             "| check | violations | samples | inside | worst margin | |", "|---|---|---|---|---|---|",
+             *(f"| {k} | {c['violations']} | {c['samples']} | {100 * (c['fraction_inside'] or 0):.2f} % | "
+               f"{c['worst_margin']:.4g} | {'guaranteed' if c['guaranteed'] else 'measured'} |"
+               for k, c in run["checks"].items()), "",
+             *(f"- expect {e['key']} = {e['expected']}: {'met' if e['met'] else 'NOT met'}" for e in run["expectations"]),
+             "", "![tracking run](run/ph_tracking.png)", "",
+             "## Time per step", "", "| step | seconds |", "|---|---|",
+             *(f"| {k} | {v:.1f} |" for k, v in times.items()), f"| total | {sum(times.values()):.1f} |", ""]
+    ok = certify_rc == 0 and order and bool(run["passed"])
+    return "\n".join(lines), ok
