@@ -64,6 +64,10 @@ class _Log:
         self.messages.append({"instance": dec(instance), "status": _STATUS.get(int(status), str(status)),
                               "category": dec(category), "message": dec(message)})
 
+    def first_error(self, instance: str) -> str | None:
+        return next((m["message"] for m in self.messages
+                     if m["instance"] == instance and m["status"] in ("error", "fatal")), None)
+
     def last_problem(self, instance: str) -> str:
         for m in reversed(self.messages):
             if m["instance"] == instance and m["status"] in ("error", "fatal", "discard", "warning"):
@@ -206,6 +210,9 @@ def run_one(job: dict, seed: int) -> dict:
         ctrl.set(t0, {"y_ref": _profile_value(job["setpoint"], t0)["y_ref"]})
         for f in (plant, ctrl):
             f.call("exitInitializationMode", t0)
+            problem = log.first_error(f.role)
+            if problem is not None:  # an FMU that logged an error while initialising is not used
+                raise FmuFailure(f.role, "exitInitializationMode", "an error (logged)", t0, problem)
         for name in job["strings"]:
             strings[name] = ctrl.slave.getString([ctrl.vars[name].valueReference])[0].decode("utf-8", "replace")
         init_s = time.perf_counter() - wall0
