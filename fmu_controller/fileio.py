@@ -34,6 +34,14 @@ def _cannot_write(path: Path, exc: OSError) -> InputError:
     return InputError(f"{path}: cannot write ({exc.strerror or exc})")
 
 
+def _temp_file(p: Path, suffix: str) -> tuple[int, str]:
+    """A new temporary file next to ``p`` (InputError naming ``p`` if the folder refuses it)."""
+    try:
+        return tempfile.mkstemp(prefix=f".{p.name}.", suffix=suffix, dir=_parent(p))
+    except OSError as exc:
+        raise _cannot_write(p, exc) from None
+
+
 def ensure_writable(path: str | os.PathLike) -> Path:
     """Fail early (InputError) if ``path`` cannot be written, before any long computation.
 
@@ -42,10 +50,7 @@ def ensure_writable(path: str | os.PathLike) -> Path:
     """
     p = Path(path)
     _check_target(p)
-    try:
-        fd, probe = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".probe", dir=_parent(p))
-    except OSError as exc:
-        raise _cannot_write(p, exc) from None
+    fd, probe = _temp_file(p, ".probe")
     os.close(fd)
     os.unlink(probe)
     return p
@@ -67,10 +72,7 @@ def ensure_folder(path: str | os.PathLike) -> Path:
 def write_bytes_atomic(path: str | os.PathLike, data: bytes) -> Path:
     p = Path(path)
     _check_target(p)
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{p.name}.", suffix=".tmp", dir=_parent(p))
-    except OSError as exc:
-        raise _cannot_write(p, exc) from None
+    fd, tmp = _temp_file(p, ".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
