@@ -17,7 +17,8 @@ HELP = "co-simulate a scenario file through the FMUs; trace CSV, report JSON, pl
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", help="scenario TOML file (a bundled one: e.g. scenarios/ph_tracking.toml)")
+    p.add_argument("scenario", help="scenario TOML file, or a bundled scenario by name (ph_tracking, ph_static, "
+                                    "rnn_matched, ph_acid_disturbance, ph_setpoint_out_of_range)")
     p.add_argument("--out", default="runs", help="output folder (created; default ./runs)")
     p.add_argument("--seed", type=int, default=None, help="replace the scenario's noise.seed")
     p.add_argument("--seeds", default=None, help="batch over seeds: 1-100, or 1,5,9 (aggregated report)")
@@ -32,12 +33,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _bundled_scenario(text: str) -> Path:
-    """A path as given, or a bundled scenario by file name (works from any folder)."""
+    """A path as given, or a bundled scenario by file name or name (``scenarios/ph_tracking.toml``,
+    ``ph_tracking``: works from any folder)."""
     p = Path(text)
     if p.exists():
         return p
     from scenarios import LIBRARY
-    cand = LIBRARY / p.name
+    cand = LIBRARY / (p.name if p.suffix else f"{p.name}.toml")
     if p.parent in (Path("."), Path("scenarios")) and cand.is_file():
         return cand
     return p
