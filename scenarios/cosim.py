@@ -165,6 +165,8 @@ def _callbacks(log: _Log):
 
 
 def _profile_value(profile: dict | None, t: float) -> dict:
+    """Values in force at t of a profile given as ``Profile.to_dict()`` (the same rule as
+    ``scenarios.schema.Profile.index_at``, which this module cannot import)."""
     if not profile:
         return {}
     times, i = profile["times"], -1

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from fmu_controller import __version__
-from fmu_controller.errors import InputError, RuntimeFailure
+from fmu_controller.errors import RuntimeFailure
 from fmu_controller.fileio import ensure_folder, write_text_atomic
 from scenarios.checks import compare_reference, evaluate_expectations, per_segment, run_checks, theory_for, tracking
 from scenarios.resolve import Resolved, resolve
@@ -194,7 +194,8 @@ def build_report(res: Resolved, raw: dict, wall_s: float) -> tuple[dict, dict]:
     modules = raw.get("modules", {})
     report = {
         "schema": REPORT_SCHEMA, "schema_version": REPORT_VERSION, "package_version": __version__,
-        "name": sc.name, "description": sc.description, "scenario_file": sc.source, "seed": int(raw["seed"]),
+        "name": sc.name, "description": sc.description, "scenario_file": sc.source,
+        "scenario_sha256": _file_sha256(sc.source), "seed": int(raw["seed"]),
         "passed": bool(passed), "exit_code": exit_code, "complete": bool(complete), "error": error,
         "expectations": expectations, "checks": checks, "theory": {"covered": theory.covered, "basis": theory.basis},
         "tracking": track,
@@ -234,8 +235,9 @@ def run_scenario(scenario: Scenario | str | Path | dict, seed: int | None = None
     return RunResult(resolved=res, trace=trace, report=report)
 
 
-def scenario_sha256(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+def _file_sha256(path: str) -> str | None:
+    p = Path(path)
+    return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
 
 
-__all__ = ["RunResult", "run_scenario", "execute", "build_report", "as_scenario", "TIMING_COLUMNS", "InputError"]
+__all__ = ["RunResult", "run_scenario", "execute", "build_report", "as_scenario", "TIMING_COLUMNS"]
