@@ -15,14 +15,15 @@ Variables (declared once in ``variables``):
               target or y_ref), y_tube_lower/upper (C x~ + C(E(P_c/gamma_c) + E(P_o/gamma_o))) [pH];
               x_hat_1 .. x_hat_n (observer estimate used for u) and x_nominal_1 .. x_nominal_n
               (nominal state x~ of the plan), both in normalised model units;
-              solver_status (code: 0 optimal, 1 second solver, 2 setpoint pending, 3 fallback,
-              4 infeasible, 5 static law, 6 no setpoint), status_text, solver_failures
+              solver_status (the code of fmu_controller.runtime.status: 0 optimal, 3 fallback,
+              4 infeasible, 5 static law, ...), status_text, solver_failures
               (cumulative fallback steps), solve_time_s (timing: exclude from trace comparisons),
               certified (design certified and this step inside its guarantees), design_sha256
   parameters  mode (tube_nmpc | static), horizon N, y_ref0 (initial setpoint), x_hat0_given and
               x_hat0_1 .. x_hat0_n (x_hat(0); default: the steady state of y_ref0), solvers
-              ("fatrop,ipopt", "ipopt" or "fatrop": tried in this order), design_file (empty: the
-              bundled design; otherwise a path, checked for schema, hash and shapes); all fixed.
+              (comma-separated names of runtime.nmpc.KNOWN_SOLVERS, tried in this order; empty:
+              the runtime's default), design_file (empty: the bundled design; otherwise a path,
+              checked for schema, hash and shapes); all fixed.
 
 Timing (the paper's discrete time: u_k = kappa(x_hat(k)) and x_hat(k) used y up to k - 1, so
 there is no direct feedthrough and no added delay). Ts is the design model's sample time.
@@ -34,8 +35,8 @@ input, step every FMU) this is exactly the paper's loop. Steps of Ts/m (integer 
 accepted: y and y_ref are latched at t_k, u is held and the next sample is computed by the
 step that reaches t_{k+1}; any other step size is refused. A non-finite or out-of-range y or
 y_ref is refused (fmi2Discard, logged, nothing changes); an inadmissible setpoint keeps the
-last admissible one (status text and a logStatusWarning say so). Solver fallbacks and other
-degraded samples are logged as warnings when the status text changes. Solvers and the runtime's worker processes are released at fmi2Terminate and when
+last admissible one (status text and a logStatusWarning say so). Uncertified or flagged
+samples (fallbacks, infeasible start, ...) are logged as warnings when the status text changes. Solvers and the runtime's worker processes are released at fmi2Terminate and when
 the instance is freed or reset. get/set FMU state (and serialization: the snapshot is JSON)
 cover the observer, the plan and warm start, the target, the sample counter and the counters.
 """
@@ -49,7 +50,8 @@ from pythonfmu.enums import Fmi2Status
 from fmu_controller.fmu_design import bundled_state_count, load_fmu_design
 from fmu_controller.fmu_shell import FmuShell, SampleClock, Var
 from fmu_controller.runtime.controller import ControllerSettings, OutputFeedbackController
-from fmu_controller.runtime.nmpc import NmpcSettings
+from fmu_controller.runtime import status as S
+from fmu_controller.runtime.nmpc import KNOWN_SOLVERS, NmpcSettings
 
 #: admissible range of the measurement and setpoint inputs [pH]
 PH_RANGE = (0.0, 14.0)
@@ -77,8 +79,8 @@ def variables(n: int) -> tuple[Var, ...]:
           for i in range(1, n + 1)),
         *(out(f"x_nominal_{i}", "Real", f"nominal state x~_{i} of the plan (normalised model units)", unit="1")
           for i in range(1, n + 1)),
-        out("solver_status", "Integer", "0 optimal, 1 second solver, 2 setpoint pending, 3 fallback, "
-            "4 infeasible, 5 static law, 6 no setpoint", min=0, max=6),
+        out("solver_status", "Integer", "status code: " + ", ".join(f"{c} {name}" for name, c in sorted(
+            S.CODES.items(), key=lambda item: item[1])), min=min(S.CODES.values()), max=max(S.CODES.values())),
         out("status_text", "String", "status name and the runtime's message for the current sample"),
         out("solver_failures", "Integer", "cumulative number of fallback samples", min=0),
         out("solve_time_s", "Real", "wall time of the NMPC solve of the current sample (timing output)",
@@ -94,8 +96,9 @@ def variables(n: int) -> tuple[Var, ...]:
             "y_ref0", start=False),
         *(Var(f"x_hat0_{i}", "Real", "parameter", f"initial estimate x_hat_{i}(0) if x_hat0_given", start=0.0,
               unit="1") for i in range(1, n + 1)),
-        Var("solvers", "String", "parameter", "NLP solvers tried in order: fatrop,ipopt | ipopt | fatrop",
-            start="fatrop,ipopt"),
+        Var("solvers", "String", "parameter", "NLP solvers tried in order, comma-separated, from: "
+            f"{', '.join(KNOWN_SOLVERS)}; empty: the runtime's default ({','.join(NmpcSettings().solvers)})",
+            start=""),
         Var("design_file", "String", "parameter", "design artefact to use; empty: the design bundled in the FMU",
             start=""),
     )
@@ -118,8 +121,8 @@ class TubeNmpc(FmuShell):
             raise ValueError(f"parameter y_ref0 = {self.y_ref0!r} must be finite and in {list(PH_RANGE)}")
         design = load_fmu_design(self.resources, self.design_file, self._n)
         solvers = tuple(s.strip() for s in str(self.solvers).split(",") if s.strip())
-        settings = ControllerSettings(mode=str(self.mode), nmpc=NmpcSettings(horizon=int(self.horizon),
-                                                                            solvers=solvers))
+        nmpc = NmpcSettings(horizon=int(self.horizon), **({"solvers": solvers} if solvers else {}))
+        settings = ControllerSettings(mode=str(self.mode), nmpc=nmpc)
         x0 = np.array([getattr(self, f"x_hat0_{i}") for i in range(1, self._n + 1)]) if self.x_hat0_given else None
         if not self.input_was_set("y_ref"):
             self.y_ref = y_ref0
@@ -158,7 +161,7 @@ class TubeNmpc(FmuShell):
         text = r.status + (f" [{', '.join(r.flags)}]" if r.flags else "") + (f": {r.message}" if r.message else "")
         out.update(solver_status=int(r.code), status_text=text, solver_failures=int(r.solver_failures),
                    solve_time_s=float(r.solve_time_s), certified=bool(r.certified), design_sha256=self._sha)
-        if (r.code >= 2 or r.flags) and text != self._out.get("status_text"):  # on change, not every sample
+        if (not r.certified or r.flags) and text != self._out.get("status_text"):  # on change, not every sample
             self._log(f"sample {self._clock.k}: {text}", Fmi2Status.warning, "logStatusWarning")
         self._out = out
 

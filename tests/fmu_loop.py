@@ -96,7 +96,7 @@ def jacobi_loop(plant: Slave, ctrl: Slave, steps: int, refs, plant_outs=("y",), 
     Returns a dict of arrays: y, and the CTRL_OUTS, each row at t_k (k = 0 .. steps - 1), plus
     the plant outputs ``plant_outs`` and x_hat."""
     n = sum(1 for name in ctrl.vr if name.startswith("x_hat_") and name[6:].isdigit())
-    rows = {name: [] for name in (*plant_outs, *CTRL_OUTS, "x_hat", "solver_status")}
+    rows = {name: [] for name in (*plant_outs, *CTRL_OUTS, "x_hat", "solver_status", "certified")}
     for k in range(steps):
         t = t0 + k * TS
         p_out = plant.reals(plant_outs)
@@ -107,6 +107,7 @@ def jacobi_loop(plant: Slave, ctrl: Slave, steps: int, refs, plant_outs=("y",), 
             rows[name].append(v)
         rows["x_hat"].append(ctrl.reals([f"x_hat_{i}" for i in range(1, n + 1)]))
         rows["solver_status"].append(ctrl.get("solver_status"))
+        rows["certified"].append(ctrl.get("certified"))
         ctrl.f.setReal([ctrl.vr["y"], ctrl.vr["y_ref"]], [p_out[0], refs(k + 1)])
         plant.f.setReal([plant.vr["u"]], [c_out[0]])
         ctrl.f.doStep(t, TS)

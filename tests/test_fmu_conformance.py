@@ -157,7 +157,7 @@ def test_rnn_closed_loop_at_the_design_bounds_stays_in_both_tubes_and_the_observ
     assert all(in_ellipsoid(e, d.P_o, d.gamma_o, tol) for e in x - tr["x_hat"])
     y_lo, y_hi = nm.y_to_physical(d.y_min)[0], nm.y_to_physical(d.y_max)[0]
     assert np.all((tr["y_true"] >= y_lo) & (tr["y_true"] <= y_hi))
-    assert np.all(tr["solver_status"] <= 1)
+    assert np.all(tr["certified"])
 
 
 # a second importer ------------------------------------------------------------------------------

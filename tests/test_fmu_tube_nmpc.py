@@ -60,7 +60,7 @@ def test_jacobi_loop_reproduces_the_python_objects(tube_nmpc_fmu, fmu):
         controller.close()
     for name in ("y", *CTRL_OUTS, "x_hat"):
         np.testing.assert_allclose(trace[name], ref[name], rtol=0, atol=SAME_LOOP_TOL, err_msg=name)
-    assert np.all(trace["solver_status"] <= 1)
+    assert np.all(trace["certified"])
     assert abs(trace["y"][-1] - 7.4) < 0.05  # it tracks
 
 
@@ -71,7 +71,7 @@ def test_u0_is_computed_at_initialization_and_doStep_publishes_the_next_sample(t
         try:
             r0 = controller.control(7.0)
             assert u0 == float(r0.u[0]) and ctrl.get("design_sha256") == DESIGN.sha256
-            assert ctrl.get("certified") and ctrl.get("solver_status") == 0
+            assert ctrl.get("certified") and ctrl.get("solver_status") == r0.code
             ctrl.set({"y": 7.05, "y_ref": 7.2})
             ctrl.f.doStep(0.0, TS)
             controller.observe(7.05)
@@ -156,18 +156,22 @@ def test_step_before_initialization_and_parameter_after_it(tube_nmpc_fmu):
         c.close()
 
 
-@pytest.mark.parametrize("params", [{"horizon": 3}, {"mode": "static"}, {"solvers": "ipopt"}])
+@pytest.mark.parametrize("params", [{"horizon": 3}, {"mode": "static"}])
 def test_fixed_parameters_set_before_initialization_take_effect(tube_nmpc_fmu, fmu, params):
     with slaves((fmu, plant_kw()), (tube_nmpc_fmu, ctrl_kw())) as (p1, c1), \
             slaves((fmu, plant_kw()), (tube_nmpc_fmu, ctrl_kw(**params))) as (p2, c2):
         base, other = jacobi_loop(p1, c1, 10, REFS), jacobi_loop(p2, c2, 10, REFS)
-    if "solvers" in params:
-        np.testing.assert_allclose(other["u"], base["u"], atol=1e-5)  # same FHOCP, another solver
-        assert np.all(other["solver_status"] == 0)  # the only solver is the first
-    else:
-        assert np.max(np.abs(other["u"] - base["u"])) > 1e-6
+    assert np.max(np.abs(other["u"] - base["u"])) > 1e-6
     if params.get("mode") == "static":
         assert np.all(other["solver_status"] == 5)
+
+
+def test_solver_choice_is_used_and_checked(tube_nmpc_fmu):
+    with slaves((tube_nmpc_fmu, ctrl_kw(solvers="ipopt")), (tube_nmpc_fmu, ctrl_kw(solvers="ipopt,nope"))) as (a, b):
+        assert a.errors() == [] and a.get("certified") and a.get("solvers") == "ipopt"
+        assert any("nope" in m for m in b.errors())
+        with pytest.raises(FMICallException):
+            b.f.doStep(0.0, TS)
 
 
 def design_variant(tmp_path, name, edit):
