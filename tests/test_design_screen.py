@@ -58,9 +58,9 @@ def test_screen_record_is_complete_and_rechecked(verdicts):
             assert d["design_stage_h_identity"]["passed"]
 
 
-def test_screen_is_deterministic():
-    m = _model("trained_cascade_s1")
-    a, b = screen(m), screen(m)
+def test_screen_is_deterministic(verdicts):
+    a = screen(_model("trained_cascade_s1"))
+    b = verdicts["trained_cascade_s1"]
     assert a.passed == b.passed and a.margin == b.margin and a.stage.get("tube_gamma") == b.stage.get("tube_gamma")
 
 

@@ -15,7 +15,7 @@ from fmu_controller.rnn.store import SCHEMA, load_model, load_model_document
 from plant_models.datagen import DataSettings, generate, to_csv_text
 
 # Short data set: 2400 samples of `rnnmpc data` (seed 1) -> 1500 / 450 / 450.
-FAST = ["--max-iter", "300", "--seq-len", "100", "--stride", "50", "--val-every", "50", "--seed", "0"]
+FAST = ["--max-iter", "300", "--seq-len", "100", "--stride", "50", "--val-every", "50", "--seed", "0", "--starts", "1"]
 #: stated bound for the fast model (measured about 91.7 % test, 96.8 % validation)
 MIN_TEST_FIT = 85.0
 
@@ -45,6 +45,10 @@ def test_small_model_fit_bound_and_contract(trained):
     assert d["pbh"]["stabilisable"] and d["pbh"]["detectable"]
     assert len(d["static_map"]["activation"]["v_abs_max"]) == 5
     assert d["residuals_val"]["free_run"]["physical"]["max"] > 0
+    # the one start was screened for certifiability by the default design and passed
+    sc = d["screen"]
+    assert sc["passed"] and sc["margin"] >= sc["threshold"] and sc["seconds"] > 0
+    assert doc["identification"]["starts"][0]["screen"]["passed"]
     assert doc["provenance"]["inputs"] and doc["provenance"]["packages"]["casadi"]
     assert doc["content_sha256"] == content_sha256(doc)
 
@@ -77,7 +81,8 @@ def test_model_equilibrium_at_data_setpoint(trained):
 
 
 def test_mat_round_trip_through_identify_and_determinism(short_csv, tmp_path):
-    quick = ["--max-iter", "20", "--seq-len", "100", "--stride", "50", "--val-every", "10", "--no-residuals"]
+    quick = ["--max-iter", "20", "--seq-len", "100", "--stride", "50", "--val-every", "10", "--no-residuals",
+             "--starts", "1", "--selection", "val_fit", "--no-screen"]
     mat = tmp_path / "short.mat"
     write_mat(mat, load_dataset(short_csv))
     out_csv, out_mat, out_again = tmp_path / "a.json", tmp_path / "b.json", tmp_path / "c.json"

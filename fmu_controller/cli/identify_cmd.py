@@ -1,9 +1,14 @@
 """``rnnmpc identify``: train the RNN of eq:plant_dynamics on data, write the model artefact.
 
 --data is our CSV (time_s,u,y; split by --split fractions) or a MATLAB .mat file
-(U_train, Y_train, U_val, Y_val, U_test, Y_test). Prints the free-run metrics and the
-diagnostics summary; the artefact (fmu_controller.rnn.store) is written atomically to
---out only after training succeeded.
+(U_train, Y_train, U_val, Y_val, U_test, Y_test). Several starts (--starts, default 4) run in
+--workers processes (default 2); each is screened for certifiability by the default design
+(fmu_controller.design.screen) and the best validation fit among those that pass is kept
+(fmu_controller.rnn.identify). Prints one line per start (fit, screen verdict, margin), the
+chosen start, the free-run metrics and the diagnostics summary; the artefact
+(fmu_controller.rnn.store) is written atomically to --out only after training succeeded.
+If no start passes the screen, certifiability rounds follow (--push-rounds); if those fail
+too, the command exits 1 with the reason and writes nothing.
 """
 from __future__ import annotations
 
@@ -48,7 +53,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--patience", type=int, default=d.patience,
                    help=f"early stopping: checks without improvement (default {d.patience})")
     p.add_argument("--threads", type=int, default=d.threads, help="threads for the loss evaluation (default 1)")
-    p.add_argument("--selection", choices=SELECTIONS, default="certifiable_fit", help="multi-start selection rule")
+    p.add_argument("--selection", choices=SELECTIONS, default="certifiable_fit",
+                   help="certifiable_fit (default): best validation fit among the starts that pass the "
+                        "certifiability screen; val_fit: best validation fit (screen of the chosen model only)")
+    di = IdentifySettings()
+    p.add_argument("--workers", type=int, default=di.workers,
+                   help=f"parallel processes for the starts (default {di.workers})")
+    p.add_argument("--push-rounds", type=int, default=di.push_rounds,
+                   help=f"certifiability rounds when no start passes the screen (default {di.push_rounds})")
+    p.add_argument("--push-weight-decay", type=float, default=di.push_weight_decay,
+                   help=f"weight decay of a certifiability round (default {di.push_weight_decay:g})")
+    p.add_argument("--min-val-fit", type=float, default=di.min_val_fit,
+                   help=f"certifiable_fit: validation fit floor of a candidate, percent (default {di.min_val_fit:g})")
+    p.add_argument("--no-screen", action="store_true",
+                   help="skip the certifiability screen (only with --selection val_fit)")
     p.add_argument("--u-box", type=float, nargs=2, metavar=("LOW", "HIGH"), default=None,
                    help="input box for the equilibrium diagnostics (default: training input range)")
     p.add_argument("--split", type=float, nargs=3, metavar=("TRAIN", "VAL", "TEST"), default=(0.625, 0.1875, 0.1875),
@@ -67,10 +85,12 @@ def run(args: argparse.Namespace) -> int:
                            seq_len=args.seq_len, stride=args.stride, washout=args.washout,
                            eval_washout=args.eval_washout, max_iter=args.max_iter, val_every=args.val_every,
                            patience=args.patience, seed=args.seed, starts=args.starts, threads=args.threads)
+        st = IdentifySettings(train=ts, u_box=tuple(args.u_box) if args.u_box else None, selection=args.selection,
+                              residuals=not args.no_residuals, screen=not args.no_screen, workers=args.workers,
+                              push_rounds=args.push_rounds, push_weight_decay=args.push_weight_decay,
+                              min_val_fit=args.min_val_fit)
     except InputError as exc:
         raise InputError(f"invalid option: {exc}") from None
-    st = IdentifySettings(train=ts, u_box=tuple(args.u_box) if args.u_box else None, selection=args.selection,
-                          residuals=not args.no_residuals)
     ds = load_dataset(args.data, SplitFractions(*args.split), min_samples=ts.eval_washout + 10,
                       default_ts_s=args.ts)
     log.info("data %s: %d / %d / %d samples, Ts = %g s", ds.source, len(ds.train), len(ds.val), len(ds.test), ds.ts_s)
@@ -83,7 +103,20 @@ def run(args: argparse.Namespace) -> int:
 
 def _print_summary(doc: dict, out: Path) -> None:
     m, dg = doc["metrics"], doc["diagnostics"]
-    lines = [f"model written to {out} (sha256 {doc['content_sha256'][:12]})"]
+    idn = doc["identification"]
+    lines = ["start  round  val fit %  test fit %  screen   margin     train s"]
+    for sm in idn["starts"]:
+        sc = sm.get("screen")
+        verdict = "-" if sc is None else ("pass" if sc["passed"] else "FAIL")
+        marg = "-" if sc is None or sc["margin"] is None else f"{sc['margin']:.3g}"
+        chosen = "  <- chosen" if sm["seed"] == idn["selected_seed"] and sm["round"] == idn["selected_round"] else ""
+        lines.append(f"{sm['seed']:5d}  {sm['round']:5d}  {sm['val_fit']:9.2f}  {sm['test_fit']:10.2f}  {verdict:7s}  "
+                     f"{marg:9s}  {sm['seconds']:7.0f}{chosen}")
+    if "screen" in dg:
+        sc = dg["screen"]
+        lines.append(f"certifiability screen of the chosen model: {'pass' if sc['passed'] else 'FAIL'} "
+                     f"({sc['reason']}; margin {sc['margin']}, {sc['seconds']:.1f} s)")
+    lines.append(f"identification {idn['seconds']:.0f} s; model written to {out} (sha256 {doc['content_sha256'][:12]})")
     for s in ("val", "test"):
         lines.append(f"{s:5s}: NRMSE fit {m[s]['nrmse_fit_percent']:6.2f} %   RMSE {m[s]['rmse']:.4f}   "
                      f"(free run, state estimated on the first {m[s]['washout']} samples)")

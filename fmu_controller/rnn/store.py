@@ -7,8 +7,11 @@ Layout (keys other tools read are marked *):
                 activation, ts_s, structure, normalisation {u_0, u_scale, y_0, y_scale}
   reformulation A, B, D, B_q of eq:plant_dynamics_q_open_loop (for convenience; derived)
   metrics*      {train, val, test}: nrmse_fit_percent*, rmse* (physical units), ...
-  diagnostics   spectral radii, PBH, static map + activation ranges, residual bounds
-  identification settings, input box, every start, the selected seed, seconds
+  diagnostics   spectral radii, PBH, static map + activation ranges, residual bounds,
+                screen (certifiability screen of the chosen model: passed, reason, margin,
+                seconds, ... see fmu_controller.design.screen)
+  identification settings, input box, every start (seed, round, fits, screen verdict),
+                the selected seed and round, seconds
   data          source name, sha256, sample counts, ts_s
 """
 from __future__ import annotations
@@ -36,7 +39,8 @@ def model_document(res: Identified, ds: Dataset, settings: IdentifySettings, com
         "metrics": res.metrics,
         "diagnostics": res.diagnostics,
         "identification": {"settings": settings.to_dict(), "u_box": list(res.u_box), "starts": res.starts,
-                           "selected_seed": res.selected_seed, "seconds": res.seconds},
+                           "selected_seed": res.selected_seed, "selected_round": res.selected_round,
+                           "seconds": res.seconds},
         "data": ds.describe(),
     }
     prov = provenance(config=settings.to_dict(), inputs={ds.source: ds.sha256}, command=command)

@@ -55,7 +55,7 @@ class TrainSettings:
     patience: int = 8
     weight_decay: float = 1e-6
     seed: int = 0
-    starts: int = 1
+    starts: int = 4
     threads: int = 1
 
     def __post_init__(self) -> None:
@@ -154,8 +154,10 @@ class _Stop(Exception):
     pass
 
 
-def train_single(ds: Dataset, s: TrainSettings, seed: int, centre: tuple | None = None) -> TrainResult:
-    """Train one start; ``centre`` (physical u_0, y_0) is used when s.centre != 'learned'."""
+def train_single(ds: Dataset, s: TrainSettings, seed: int, centre: tuple | None = None,
+                 theta0: np.ndarray | None = None) -> TrainResult:
+    """Train one start; ``centre`` (physical u_0, y_0) is used when s.centre != 'learned';
+    ``theta0`` (optional) continues from given parameters instead of the seeded initial ones."""
     t0 = time.perf_counter()
     ref = reference_normalisation(ds)
     par = Parametrisation(s.states, 1, s.neurons, 1, s.structure_obj(), s.centre == "learned")
@@ -167,7 +169,11 @@ def train_single(ds: Dataset, s: TrainSettings, seed: int, centre: tuple | None 
         ut, yt = fixed.u_to_model(ds.train.u), fixed.y_to_model(ds.train.y)
     loss = _Loss(par, s, ut, yt)
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 20240]))
-    theta0 = par.initial(rng)
+    if theta0 is None:
+        theta0 = par.initial(rng)
+    elif np.shape(theta0) != (par.size,):
+        raise InputError(f"theta0 has shape {np.shape(theta0)}, the parametrisation has {par.size} parameters")
+    theta0 = np.asarray(theta0, float).copy()
     to_model = lambda th: par.to_model(th, ref, ds.ts_s, s.activation, centre if s.centre != "learned" else None)
     X, _, _ = to_model(theta0).simulate(ut)
     z0 = np.concatenate([theta0, X[loss.starts].ravel()])  # column-major vec of (n, S)

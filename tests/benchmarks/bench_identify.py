@@ -2,11 +2,12 @@
 
   python tests/benchmarks/bench_identify.py [--parts time,neurons,knobs] [--out F.json]
 
-- time:    training time of the default model (8 states, 5 tanh neurons, cascade, learned
-           centre, 3 starts, 2000 iterations max per start), target <= 15 min on 2 cores
-- neurons: test fit for 5, 10 and 20 neurons (default settings, 1 start)
+- time:    the default identification (8 states, 5 tanh neurons, cascade, learned centre,
+           4 starts in 2 processes, each screened for certifiability, 2000 iterations max per
+           start), target <= 10 min on 2 cores
+- neurons: test fit for 5, 10 and 20 neurons (default settings, 1 start, no screen)
 - knobs:   fit vs certifiability proxies for the knobs (centre learned / fixed /
-           inflection, cascade on / off), 1 start each: test NRMSE fit, rho(A_x),
+           inflection, cascade on / off), 1 start each, no screen: test NRMSE fit, rho(A_x),
            rho(A_x + B_s At), single monotone equilibrium branch, max |v| at equilibria
 - mismatch: the committed default model against *noise-free* plant data (new seed 7,
            3000 samples, no input/output noise): free-run fit and residual bounds that
@@ -36,8 +37,13 @@ def dataset() -> Dataset:
     return Dataset(*sp, ts_s=float(d.time_s[1] - d.time_s[0]), source="rnnmpc data (8000, seed 0)", sha256="", kind="csv")
 
 
-def run(ds: Dataset, label: str, **kw) -> dict:
-    st = IdentifySettings(train=TrainSettings(**kw), residuals=False)
+def run(ds: Dataset, label: str, screened: bool = False, **kw) -> dict:
+    """One identification; ``screened``: the default selection (screen every start), otherwise
+    one start (unless given) selected on validation fit without the screen."""
+    if not screened:
+        kw.setdefault("starts", 1)
+    sel = {} if screened else {"selection": "val_fit", "screen": False}
+    st = IdentifySettings(train=TrainSettings(**kw), residuals=False, **sel)
     t0 = time.perf_counter()
     res = identify(ds, st)
     sec = time.perf_counter() - t0
@@ -66,9 +72,9 @@ def main() -> int:
     parts = a.parts.split(",")
     out: dict = {}
     if "time" in parts:
-        print("== training time of the default model (3 starts) ==")
-        out["default"] = run(ds, "default (cascade, learned, 3 starts)", starts=3)
-        print(f"training time: {out['default']['seconds'] / 60:.1f} min (target <= 15 min)")
+        print("== time of the default identification (4 starts, 2 processes, screened) ==")
+        out["default"] = run(ds, "default (cascade, learned, 4 starts)", screened=True)
+        print(f"identification time: {out['default']['seconds'] / 60:.1f} min (target <= 10 min)")
     if "neurons" in parts:
         print("== fit vs number of neurons (1 start, cascade, learned centre) ==")
         out["neurons"] = [run(ds, f"{nv} neurons", neurons=nv) for nv in (5, 10, 20)]

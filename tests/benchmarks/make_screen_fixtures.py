@@ -4,8 +4,8 @@
   python tests/benchmarks/make_screen_fixtures.py [--out tests/data/screen_models]
 
 Models (3 states, 2 tanh neurons, short training on `rnnmpc data` with 2400 samples, seed 1):
-  trained_cascade_s{0,1,2}   cascade structure (2 linear states), 150 L-BFGS-B iterations
-  trained_full_s{0,1}        full structure, 150 iterations
+  trained_cascade_s{0,1}     cascade structure (2 linear states), 150 L-BFGS-B iterations
+  trained_full_s0            full structure, 150 iterations
 and deterministic variants of trained_cascade_s0 that a control engineer can recognise:
   uncontrollable_slow        state 0 made an autonomous mode at 0.999 the input cannot move
                              (stable, so PBH passes; no gain can make it contract at the
@@ -59,10 +59,10 @@ def main() -> int:
     ds = short_dataset()
     base = dict(states=3, neurons=2, max_iter=150, seq_len=100, stride=50, val_every=50, starts=1)
     models = {}
-    for seed in (0, 1, 2):
+    for seed in (0, 1):
         models[f"trained_cascade_s{seed}"] = train_single(
             ds, TrainSettings(structure="cascade", n_linear=2, **base), seed).model
-    for seed in (0, 1):
+    for seed in (0,):
         models[f"trained_full_s{seed}"] = train_single(
             ds, TrainSettings(structure="full", n_linear=0, **base), seed).model
     models["uncontrollable_slow"] = autonomous_mode(models["trained_cascade_s0"], 0.999)
