@@ -61,6 +61,7 @@ from types import MappingProxyType
 from typing import Mapping
 
 from fmu_controller.errors import InputError, RuntimeFailure
+from fmu_controller.fileio import ensure_folder
 
 log = logging.getLogger(__name__)
 
@@ -198,17 +199,9 @@ def build_fmu(spec: FmuSpec, out_dir: str | os.PathLike, source_root: str | os.P
 
 
 def prepare_out_dir(out_dir: str | os.PathLike) -> Path:
-    """Create the output folder if needed; InputError if that is impossible."""
-    p = Path(out_dir)
-    if p.exists() and not p.is_dir():
-        raise InputError(f"{p}: --out must be a folder, this is a file")
-    try:
-        p.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(f"{p}: cannot create the output folder ({exc.strerror})") from None
-    if not os.access(p, os.W_OK):
-        raise InputError(f"{p}: output folder is not writable")
-    return p
+    """Create the output folder if needed; InputError if that is impossible or files cannot be
+    written in it."""
+    return ensure_folder(out_dir)
 
 
 def validate(fmu: Path, name: str) -> None:
