@@ -37,14 +37,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fmu_controller.runtime import status as S
+
 #: relative slack of a bound: the FMU publishes tubes and inputs as rounded doubles
 REL_TOL = 1e-9
 #: settling band of the tracking figures [pH]
 SETTLING_BAND = 0.05
 #: |y_target - y_ref| below this counts as "the controller tracks the requested setpoint" [pH]
 TARGET_TOL = 1e-6
-#: solver_status codes that mean "no accepted plan" (fallback, infeasible)
-FAILED_STATUS = (3, 4)
+#: solver_status codes that mean "no accepted plan" (fallback, infeasible); the FMU publishes
+#: the runtime's codes
+FAILED_STATUS = (S.CODES[S.FALLBACK], S.CODES[S.INFEASIBLE])
+_STATUS_NAMES = {code: name for name, code in S.CODES.items()}
 
 _NOISE_FREE = ("pH", "y_true")
 
@@ -143,8 +147,9 @@ def run_checks(trace: dict, m: int, design, theory: Theory) -> dict:
         st = col("solver_status")
         failed = np.isin(st, FAILED_STATUS)
         checks["solver"] = _summary(np.where(failed, -1.0, 0.0), failed, rows, times, False,
-                                    "fallback / infeasible samples (solver_status 3, 4); measured", "status")
+                                    f"fallback / infeasible samples (solver_status {FAILED_STATUS}); measured", "status")
         checks["solver"]["status_counts"] = {str(int(c)): int(np.count_nonzero(st == c)) for c in np.unique(st)}
+        checks["solver"]["status_names"] = {str(int(c)): _STATUS_NAMES.get(int(c), "unknown") for c in np.unique(st)}
     if "certified" in trace:
         cert = col("certified")
         checks["certified"] = _summary(cert - 1.0, cert < 0.5, rows, times, False,
