@@ -62,6 +62,7 @@ def test_jacobi_loop_reproduces_the_python_objects(tube_nmpc_fmu, fmu):
         np.testing.assert_allclose(trace[name], ref[name], rtol=0, atol=SAME_LOOP_TOL, err_msg=name)
     assert np.all(trace["certified"])
     assert abs(trace["y"][-1] - 7.4) < 0.05  # it tracks
+    assert np.all((trace["u"] >= 11.2) & (trace["u"] <= 17.2)) and np.all((trace["y"] >= 5.94) & (trace["y"] <= 9.13))
 
 
 def test_u0_is_computed_at_initialization_and_doStep_publishes_the_next_sample(tube_nmpc_fmu):
