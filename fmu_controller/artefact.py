@@ -64,10 +64,6 @@ def content_sha256(doc: dict) -> str:
     return hashlib.sha256(canonical_bytes(doc)).hexdigest()
 
 
-def sha256_file(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
-
-
 def git_revision(start: Path | None = None) -> dict | None:
     """{'commit', 'dirty'} of the repository containing this package, or None."""
     cwd = start or Path(__file__).resolve().parent

@@ -1,7 +1,8 @@
 """rnnmpc bench (fmu_controller.cli.bench_cmd): option validation (exit 2, one line), a tiny
-closed-loop run writing the SPEC keys (design timing replaced by a stub; the real pipeline takes
-about 25 s and is exercised by the acceptance check), and the closed-loop verification of issue 5
-in a small version (3 seeds x 60 steps; the full 100 x 100 is tests/benchmarks/verify_closed_loop.py)."""
+closed-loop run writing the machine-read keys (design timing replaced by a stub; the real
+pipeline takes about 25 s and is exercised by the acceptance check; a 40-sample sweep), and the
+closed-loop verification in a small version (3 seeds x 60 steps; the full 100 x 100 is
+tests/benchmarks/verify_closed_loop.py)."""
 from __future__ import annotations
 
 import json
@@ -20,6 +21,7 @@ pytestmark = pytest.mark.skipif(not DEFAULT_DESIGN.exists(), reason="no shipped 
     (["--horizons", "3,3"], "repeated"),
     (["--steps", "0"], "--steps"),
     (["--seed", "-1"], "--seed"),
+    (["--sweep-samples", "0"], "--sweep-samples"),
     (["--steps", "many"], "invalid int"),
     (["--design", "NOPE"], "file not found"),
     (["--out", "NODIR/b.json"], "does not exist"),
@@ -41,7 +43,8 @@ def test_small_run_writes_spec_keys(tmp_path, capsys, monkeypatch):
                                                      "model": "ph_model.json", "config": "ph_design.toml",
                                                      "certified": True})
     out = tmp_path / "b.json"
-    assert main(["bench", "--quiet", "--steps", "4", "--horizons", "3,10", "--seed", "1", "--out", str(out)]) == 0
+    assert main(["bench", "--quiet", "--steps", "4", "--horizons", "3,10", "--seed", "1", "--sweep-samples", "40",
+                 "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
     for N in ("N3", "N10"):
         r = doc["nmpc"][N]
@@ -50,22 +53,29 @@ def test_small_run_writes_spec_keys(tmp_path, capsys, monkeypatch):
         assert r["ratio_median"] == pytest.approx(r["baseline"]["median_ms"] / r["ours"]["median_ms"])
         assert r["ours"]["steps"] == 4 and r["ours"]["failures"] == 0
     assert doc["design"]["seconds"] == 1.5
+    sw = doc["sweep"]
+    for key in ("median_ms", "p99_ms", "max_ms"):
+        assert sw["ours"][key] > 0
+    assert sw["baseline"]["median_ms"] > 0 and sw["ratio_median"] > 0
+    assert sw["setpoints"] == 2 and len(sw["samples_to_reach"]) == 2 and sw["violations"] == 0
+    assert sw["unreached"] == sum(v < 0 for v in sw["samples_to_reach"])
     assert doc["nmpc"]["settings"]["seed"] == 1
     text = capsys.readouterr().out
     assert "baseline" in text and "design: 1.5 s" in text
 
 
 def test_closed_loop_verification_small():
+    """Setpoint changes across the whole admissible range (most outside the FHOCP's own
+    region), RNN plant, disturbances at the design bounds: no violation of any kind."""
     from fmu_controller.analysis.closed_loop_check import VerifySettings, verify_closed_loop
+    from fmu_controller.analysis.sweep import admissible_interval
     from fmu_controller.runtime.design_data import load_design_for_runtime
-    from fmu_controller.analysis.roa import RoaSettings, run_roa
+    from fmu_controller.runtime.setpoint import SetpointResolver
     design = load_design_for_runtime()
-    roa = run_roa(design.data, RoaSettings(grid=6, horizons=(10,), workers=1))
-    res = verify_closed_loop(design.data, roa, VerifySettings(seeds=3, steps=60, switch_every=20))
+    res = verify_closed_loop(design.data, VerifySettings(seeds=3, steps=60, switch_every=20))
     assert res.totals["steps"] == 180
     assert res.violations == 0, res.totals
-    # every setpoint change of every seed is a feasible N = 10 cell
-    M, y = roa.matrix("nmpc_N10"), [round(float(v), 4) for v in roa.y_grid]
-    for r in res.per_seed:
-        idx = [y.index(v) for v in r["setpoints_physical"]]
-        assert all(M[a, b] and a != b for a, b in zip(idx[:-1], idx[1:]))
+    lo, hi = admissible_interval(SetpointResolver(design.data))
+    sps = [v for r in res.per_seed for v in r["setpoints_physical"]]
+    assert all(lo <= v <= hi for v in sps) and max(sps) - min(sps) > 0.5 * (hi - lo)
+    assert res.totals["governed_steps"] > 0      # some changes needed the governor

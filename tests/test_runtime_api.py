@@ -11,14 +11,14 @@ import pytest
 
 from fmu_controller.errors import InputError
 from fmu_controller.runtime import status as S
-from fmu_controller.runtime.bench import sample_ellipsoid
+from fmu_controller.runtime.data import sample_ellipsoid
 from fmu_controller.runtime.controller import (ControllerClosed, ControllerSettings, ControllerUsageError,
                                                OutputFeedbackController)
-from fmu_controller.runtime.synthetic import synthetic_case
+from fmu_controller.analysis.synthetic import synthetic_case
 
 #: modules the bundled runtime must not pull in (the FMU carries only the runtime and its imports)
 HEAVY = ("cvxpy", "clarabel", "scipy", "fmu_controller.design", "fmu_controller.analysis", "fmu_controller.cli",
-         "fmu_controller.runtime.bench", "fmu_controller.runtime.baseline", "fmu_controller.runtime.synthetic")
+         "fmu_controller.analysis.nmpc_bench", "fmu_controller.analysis.baseline", "fmu_controller.analysis.synthetic")
 
 
 @pytest.fixture(scope="module")

@@ -9,12 +9,13 @@ import pytest
 
 from fmu_controller.errors import InputError
 from fmu_controller.runtime import status as S
-from fmu_controller.runtime.bench import BenchSettings, run_nmpc_benchmark, sample_ellipsoid
+from fmu_controller.analysis.nmpc_bench import BenchSettings, run_nmpc_benchmark
+from fmu_controller.runtime.data import sample_ellipsoid
 from fmu_controller.runtime.controller import ControllerSettings, OutputFeedbackController
 from fmu_controller.runtime.observer import MEASUREMENT_INVALID, Observer
 from fmu_controller.runtime.setpoint import SetpointResolver
 from fmu_controller.runtime.static_law import StaticLaw
-from fmu_controller.runtime.synthetic import synthetic_case
+from fmu_controller.analysis.synthetic import synthetic_case
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +107,7 @@ def test_controller_physical_tubes_and_bad_values(data):
         assert r.u_tube_lower[0] - 1e-9 <= r.u[0] <= r.u_tube_upper[0] + 1e-9
         if k < 40:  # until the invalid measurement, the estimate is certified
             assert r.y_tube_lower[0] - 1e-9 <= y_true <= r.y_tube_upper[0] + 1e-9
-            assert r.certified == (r.code == 0 or r.code == 1) and r.certified
+            assert r.certified and r.status in S.CERTIFIED_STATUSES
         assert 8.0 - 1e-9 <= r.u[0] <= 12.0 + 1e-9
         assert r.code == S.CODES[r.status] and r.solver_failures == 0
     flags = [r.flags for _, r in res]
@@ -137,6 +138,7 @@ def test_benchmark_function_keys(data):
         assert key in r["ours"] and key in r["baseline"]
     assert r["ratio_median"] > 0 and r["ours"]["failures"] == 0 and r["baseline"]["failures"] == 0
     assert all(v == 0 for v in r["checks"].values())
-    assert r["max_cost_abs_diff"] < 1e-6   # same problem, same optimum (tolerances ~1e-8)
+    # ours solves a restriction of the baseline's problem: never below its optimum (tolerances ~1e-8)
+    assert r["max_cost_below_ours"] < 1e-6
     with pytest.raises(InputError):
         BenchSettings.from_dict({"horizon": 3})

@@ -13,7 +13,7 @@ import pytest
 from fmu_controller.errors import InputError
 from fmu_controller.runtime.data import ControllerData
 from fmu_controller.runtime.setpoint import SetpointResolver
-from fmu_controller.runtime.synthetic import synthetic_case
+from fmu_controller.analysis.synthetic import synthetic_case
 from fmu_controller.runtime.terminal import gamma_f, terminal_rows
 
 
@@ -23,8 +23,8 @@ def data():
 
 
 def test_runtime_import_does_not_import_cvxpy():
-    code = ("import sys; import fmu_controller.runtime, fmu_controller.runtime.nmpc, fmu_controller.runtime.bench, "
-            "fmu_controller.runtime.controller, fmu_controller.runtime.baseline, fmu_controller.runtime.synthetic; "
+    code = ("import sys; import fmu_controller.runtime, fmu_controller.runtime.nmpc, fmu_controller.analysis.nmpc_bench, "
+            "fmu_controller.runtime.controller, fmu_controller.analysis.baseline, fmu_controller.analysis.synthetic; "
             "bad = [m for m in sys.modules if m.split('.')[0] in ('cvxpy', 'clarabel') "
             "or m.startswith('fmu_controller.design')]; print(bad); sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from fmu_controller.runtime import status as S
-from fmu_controller.runtime.bench import sample_ellipsoid
+from fmu_controller.runtime.data import sample_ellipsoid
 from fmu_controller.runtime.data import in_ellipsoid
 from fmu_controller.runtime.fhocp import Fhocp
 from fmu_controller.runtime.nmpc import NmpcSettings, TubeNmpc
 from fmu_controller.runtime.observer import Observer
 from fmu_controller.runtime.setpoint import SetpointResolver
-from fmu_controller.runtime.synthetic import synthetic_case
+from fmu_controller.analysis.synthetic import synthetic_case
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +71,7 @@ def test_closed_loop_stays_in_tubes(data, resolver, seed):
     obs = Observer(data, t0.x_bar)
     rec = _closed_loop(data, nmpc, obs, x, 60, rng, sps)
     for x, x_hat, r in rec:
-        assert r.status in (S.OPTIMAL, S.OPTIMAL_SECOND), r.attempts
+        assert r.status in S.CERTIFIED_STATUSES, r.attempts
         e_t = x_hat - r.x_nominal
         assert in_ellipsoid(e_t, data.P_c, data.gamma_c, 1e-7)                    # x_hat - x~ in E(P_c/gamma_c)
         assert in_ellipsoid(x - x_hat, data.P_o, data.gamma_o, 1e-7)              # e in E(P_o/gamma_o)
@@ -87,8 +87,9 @@ def test_closed_loop_stays_in_tubes(data, resolver, seed):
 
 
 def test_fallback_is_feasible_when_previous_plan_was(data, resolver, monkeypatch):
-    """Both solvers 'fail': the shifted plan completed by the auxiliary law satisfies the FHOCP
-    (tightened) constraints at the new estimate, and the applied input stays in U."""
+    """No solve result is accepted: the shifted plan completed by the auxiliary law satisfies the
+    FHOCP (tightened) constraints at the new estimate, it is applied as the certified candidate,
+    and the applied input stays in U."""
     rng = np.random.default_rng(5)
     nmpc = TubeNmpc(data, NmpcSettings(horizon=8), resolver)
     nmpc.set_setpoint([0.0])
@@ -98,7 +99,8 @@ def test_fallback_is_feasible_when_previous_plan_was(data, resolver, monkeypatch
     rec = _closed_loop(data, nmpc, obs, x, 4, rng, [0.5])   # a few solved steps (plan mid-transient)
     x = rec[-1][0]
     x = data.model.step(x, rec[-1][2].u, sample_ellipsoid(rng, data.Q_w0))
-    monkeypatch.setattr(nmpc, "_solve", lambda *a, **k: (None, "", -1, [("fake", "failed", False, 0.0)], 0, np.nan))
+    from fmu_controller.runtime.nmpc import _Solve
+    monkeypatch.setattr(nmpc, "_solve", lambda *a, **k: _Solve(None, np.nan, 0, False, ("fake", 0.0, "failed", False, 0.0), None))
     fh = nmpc.fhocp
     for _ in range(12):  # beyond the horizon: the plan becomes the auxiliary law in X_f
         prev = nmpc.plan
@@ -107,12 +109,12 @@ def test_fallback_is_feasible_when_previous_plan_was(data, resolver, monkeypatch
         viol, where = fh.violation(fh.pack(cand.xs, cand.us), fh.params(x_hat, cand.target))
         assert viol <= 1e-9, where
         r = nmpc.control(x_hat)
-        assert r.status == S.FALLBACK
+        assert r.status == S.CANDIDATE and S.CODES[r.status] == 8
         np.testing.assert_allclose(r.x_nominal, cand.xs[0])
         assert np.all(r.u >= data.u_min) and np.all(r.u <= data.u_max) and not r.clipped
         obs.update(r.u, data.model.C @ x + sample_ellipsoid(rng, data.Q_eta0))
         x = data.model.step(x, r.u, sample_ellipsoid(rng, data.Q_w0))
-    assert nmpc.failures == 12
+    assert nmpc.candidate_steps == 12 and nmpc.failures == 0
 
 
 def test_inadmissible_setpoint_keeps_last(data, resolver):
@@ -139,32 +141,35 @@ def test_infeasible_start_uses_static_law(data, resolver):
     assert nmpc.feasible_at(t.x_bar, t) and not nmpc.feasible_at(x_far, t)
 
 
-def test_unreachable_new_setpoint_tracks_previous(data, resolver):
-    """A setpoint outside the N = 3 region from the current state: the previous setpoint's FHOCP
-    (recursively feasible) is solved instead, status setpoint_pending, no fallback; the new
-    setpoint is retried every step and tracked once a reachable one is requested."""
+def test_unreachable_setpoint_is_governed(data, resolver):
+    """A setpoint outside the N = 3 region from the current state: the governor tracks
+    intermediate admissible targets between the old and the new setpoint (each step's plan is
+    certified for the target it reports), moves them monotonically toward the request and
+    reaches it; no fallback, no infeasible step."""
     nmpc = TubeNmpc(data, NmpcSettings(horizon=3), resolver)
     nmpc.set_setpoint([-0.8])
     x = resolver.check([-0.8]).target.x_bar.copy()
     assert nmpc.control(x).status == S.OPTIMAL
+    assert not nmpc.feasible_at(x, resolver.check([0.8]).target)   # the request's own FHOCP
     nmpc.set_setpoint([0.8])
-    for _ in range(5):
+    targets, governed = [], 0
+    for _ in range(40):
         r = nmpc.control(x)
-        assert r.status == S.SETPOINT_PENDING and nmpc.plan.target.y_bar[0] == pytest.approx(-0.8)
+        assert r.status in S.CERTIFIED_STATUSES, r.attempts
+        t = nmpc.plan.target
+        viol, where = nmpc.fhocp.violation(nmpc.fhocp.pack(nmpc.plan.xs, nmpc.plan.us), nmpc.fhocp.params(x, t))
+        assert viol <= 1e-9, where
+        targets.append(float(t.y_bar[0]))
+        governed += int(t is not nmpc.target)
         x = data.model.step(x, r.u)
-    assert nmpc.failures == 0 and nmpc.pending_steps == 5
-    nmpc.set_setpoint([-0.6])
-    statuses = []
-    for _ in range(25):
-        r = nmpc.control(x)
-        statuses.append(r.status)
-        x = data.model.step(x, r.u)
-    assert set(statuses) <= {S.OPTIMAL, S.OPTIMAL_SECOND}
-    assert abs(float((data.model.C @ x)[0]) + 0.6) < 0.02
+    assert governed > 0 and targets[-1] == pytest.approx(0.8)
+    assert all(b >= a - 1e-12 for a, b in zip(targets, targets[1:]))   # monotone toward the request
+    assert nmpc.failures == 0 and nmpc.infeasible_steps == 0
+    assert abs(float((data.model.C @ x)[0]) - 0.8) < 0.02
 
 
 def test_ipopt_only_and_settings_validation(data, resolver):
-    nmpc = TubeNmpc(data, NmpcSettings(horizon=4, solvers=("ipopt",)), resolver)
+    nmpc = TubeNmpc(data, NmpcSettings(horizon=4, solvers=("ipopt",), max_iter=300), resolver)
     nmpc.set_setpoint([0.1])
     r = nmpc.control(resolver.check([0.0]).target.x_bar)
     assert r.status == S.OPTIMAL and r.solver == "ipopt"
@@ -173,28 +178,5 @@ def test_ipopt_only_and_settings_validation(data, resolver):
         NmpcSettings.from_dict({"horizon": 5, "solver": "fatrop"})
     with pytest.raises(InputError):
         NmpcSettings(solvers=("qpoases",))
-
-
-class _FakeSolver:
-    """Stands in for an nlpsol: sleeps when p[0] > 0 (a 'hang'), else returns x = x0."""
-
-    def __call__(self, **args):
-        import time
-        if float(args["p"][0]) > 0:
-            time.sleep(30)
-        return {"x": args["x0"], "f": 0.0}
-
-    def stats(self):
-        return {"success": True, "return_status": "ok", "iter_count": 1}
-
-
-def test_watchdog_kills_a_hanging_solver_and_recovers():
-    from fmu_controller.runtime.watchdog import WatchdogSolver
-    w = WatchdogSolver(_FakeSolver(), 0.2)
-    res, st = w(x0=np.ones(3), p=np.zeros(1))
-    assert st["success"] and np.allclose(res["x"], 1.0)
-    res, st = w(x0=np.ones(3), p=np.ones(1))
-    assert res is None and "timeout" in st["return_status"] and w.kills == 1
-    res, st = w(x0=np.full(3, 2.0), p=np.zeros(1))   # a fresh worker answers again
-    assert st["success"] and np.allclose(res["x"], 2.0)
-    w.close()
+    with pytest.raises(InputError):
+        NmpcSettings(solvers=("fatrop", "ipopt"))

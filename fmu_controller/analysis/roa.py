@@ -18,8 +18,8 @@ Feasibility per cell (exactly SPEC §4):
   V_c cap V_o, gamma_f > 0) AND the FHOCP opt:NMPC of the runtime (fmu_controller.runtime.fhocp,
   with gamma_f(x_bar, u_bar)) is feasible at k = 0 with x_hat = x_bar0. Decided by
   (1) the runtime's own feasibility test ``TubeNmpc.feasible_at`` (cold start from the
-  auxiliary-law plan, IPOPT; FATROP is only ever started by the runtime from a guess that is
-  already feasible, which (2) covers, so it is not built here), and, when the solver does not
+  auxiliary-law plan, IPOPT on the FHOCP itself; the reference governor is not involved: the
+  region is the FHOCP's own), and, when the solver does not
   accept a plan, (2) two explicit candidates checked against the TRUE constraints with
   ``Fhocp.violation``: the steady plan x~ = x_bar, u~ = u_bar (feasible whenever the static
   region test holds and y_bar is admissible: x_hat - x~0 = x_bar0 - x_bar in E(P_c/gamma_c)),
@@ -181,7 +181,8 @@ def _worker_state(payload: dict) -> dict:
         from fmu_controller.runtime.nmpc import NmpcSettings, TubeNmpc
         data = ControllerData.from_dict(payload["data"])
         resolver = SetpointResolver(data)
-        nmpc = {N: TubeNmpc(data, NmpcSettings(horizon=N, solvers=("ipopt",), max_iter=payload["max_iter"]),
+        nmpc = {N: TubeNmpc(data, NmpcSettings(horizon=N, solvers=("ipopt",), max_iter=payload["max_iter"],
+                                                 cold_max_iter=payload["max_iter"]),
                             resolver) for N in payload["horizons"]}
         st = {"data": data, "nmpc": nmpc}
         _STATE.clear()

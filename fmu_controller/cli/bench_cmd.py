@@ -1,17 +1,23 @@
 """``rnnmpc bench``: NMPC and design timings, ours vs a baseline formulation, in one run.
 
-NMPC part: :func:`fmu_controller.runtime.bench.run_nmpc_benchmark` on the design (default: the
-shipped ph_design.json): closed loops with the identified RNN as plant, disturbances and noise
-uniform at the design bounds, setpoint changes; per horizon our step time (SX nlpsol, FATROP then
-IPOPT, fallback) and the plain Opti + IPOPT baseline solving the same FHOCP instances in shadow
-mode, in the same run. Design part: the whole LMI design pipeline
-(fmu_controller.design.pipeline.run_design, as ``rnnmpc design``) on the default model
-ph_model.json with the committed settings ph_design.toml, timed (``design.seconds``).
+NMPC part: :func:`fmu_controller.analysis.nmpc_bench.run_nmpc_benchmark` on the design (default:
+the shipped ph_design.json): closed loops with the identified RNN as plant, disturbances and
+noise uniform at the design bounds, setpoint changes; per horizon our step time (governor, SQP
+with an iteration budget, certified candidate) and the plain Opti + IPOPT baseline solving the
+same FHOCP instances in shadow mode, in the same run. Sweep part
+(:func:`fmu_controller.analysis.sweep.run_sweep`): the first-principles pH plant (Python
+objects), |eta| <= 0.01 pH, a random admissible setpoint every 20 samples for 1000 samples,
+N = 10; per-step time of the whole controller step, samples to reach each setpoint within
+0.05 pH, constraint violations, ours and the baseline in the same run. Design part: the whole
+LMI design pipeline (as ``rnnmpc design``) on ph_model.json with ph_design.toml, timed.
 
-JSON keys (SPEC §3.2): nmpc.N<N>.ours.{median_ms, p95_ms, max_ms, failures, ...},
-nmpc.N<N>.baseline.{median_ms, p95_ms, max_ms, failures}, nmpc.N<N>.ratio_median
-(baseline / ours), nmpc.N<N>.checks, design.seconds, design.stages. Exit 0 after a completed
-run (the figures are the result; the table marks the issue-5 targets), 2 on bad options.
+JSON keys: nmpc.N<N>.ours.{median_ms, p95_ms, max_ms, failures, ...},
+nmpc.N<N>.baseline.{median_ms, p95_ms, max_ms, failures}, nmpc.N<N>.ratio_median (baseline /
+ours), nmpc.N<N>.checks; sweep.ours.{median_ms, p95_ms, p99_ms, max_ms},
+sweep.baseline.median_ms, sweep.ratio_median, sweep.setpoints, sweep.unreached,
+sweep.worst_samples_to_reach, sweep.violations; design.seconds, design.stages. Exit 0 after a
+completed run (the figures are the result; the table says which targets are met), 2 on bad
+options.
 """
 from __future__ import annotations
 
@@ -38,6 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--horizons", default="3,10,30", help="comma-separated horizons (default 3,10,30)")
     p.add_argument("--seed", type=int, default=0, help="seed of disturbances, noise and initial error")
     p.add_argument("--no-design", action="store_true", help="skip the design timing (design.seconds = null)")
+    p.add_argument("--no-sweep", action="store_true", help="skip the pH-plant setpoint sweep")
+    p.add_argument("--sweep-samples", type=int, default=1000, help="samples of the setpoint sweep (default 1000)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
 
 
@@ -79,7 +87,7 @@ def time_design(model_path: Path = DEFAULT_MODEL, config_path: Path = DEFAULT_CO
 
 def table(res: dict) -> str:
     rows = [f"{'N':>4} | {'ours median/p95/max ms':>24} | {'baseline median/p95/max ms':>27} | {'ratio':>6} | "
-            f"{'fail ours/base':>14} | {'2nd/pend':>8} | viol c/u/y/xhat/obs"]
+            f"{'fail ours/base':>14} | {'cand/gov':>9} | viol c/u/y/xhat/obs"]
     for key, r in res["nmpc"].items():
         if not key.startswith("N"):
             continue
@@ -87,8 +95,16 @@ def table(res: dict) -> str:
         bs = f"{b['median_ms']:7.2f}/{b['p95_ms']:7.2f}/{b['max_ms']:7.1f}" if b else "-"
         rows.append(f"{key[1:]:>4} | {o['median_ms']:7.2f}/{o['p95_ms']:7.2f}/{o['max_ms']:7.1f} | {bs:>27} | "
                     f"{r.get('ratio_median', float('nan')):6.1f} | {o['failures']:>6}/{(b or {}).get('failures', '-'):<7} | "
-                    f"{o['second_solver_steps']:>3}/{o['pending_steps']:<4} | "
+                    f"{o['candidate_steps']:>4}/{o['governed_steps']:<4} | "
                     f"{c['constraint_violations']}/{c['tube_u']}/{c['tube_y']}/{c['tube_xhat']}/{c['observer_set']}")
+    sw = res.get("sweep")
+    if sw:
+        o, b = sw["ours"], sw.get("baseline") or {}
+        rows.append(f"sweep (pH plant, N = 10, {sw['setpoints']} setpoints): ours median/p99/max "
+                    f"{o['median_ms']:.2f}/{o['p99_ms']:.2f}/{o['max_ms']:.1f} ms, baseline median "
+                    f"{b.get('median_ms', float('nan')):.2f} ms (x{sw.get('ratio_median', float('nan')):.1f}); "
+                    f"unreached {sw['unreached']}, worst {sw['worst_samples_to_reach']} samples, "
+                    f"violations {sw['violations']}")
     d = res.get("design") or {}
     if d.get("seconds") is not None:
         rows.append(f"design: {d['seconds']:.1f} s (" + ", ".join(f"{k} {v:.1f} s" for k, v in d["stages"].items()
@@ -100,11 +116,13 @@ def run(args: argparse.Namespace) -> int:
     from fmu_controller.runtime.design_data import load_design_for_runtime
     from fmu_controller.artefact import jsonable
     from fmu_controller.fileio import ensure_writable, write_text_atomic
-    from fmu_controller.runtime.bench import BenchSettings, run_nmpc_benchmark
+    from fmu_controller.analysis.nmpc_bench import BenchSettings, run_nmpc_benchmark
 
     horizons = parse_horizons(args.horizons)
     if args.steps < 1:
         raise InputError(f"--steps: must be >= 1, got {args.steps}")
+    if args.sweep_samples < 1:
+        raise InputError(f"--sweep-samples: must be >= 1, got {args.sweep_samples}")
     if args.seed < 0:
         raise InputError(f"--seed: must be >= 0, got {args.seed}")
     out = ensure_writable(args.out) if args.out else None
@@ -114,6 +132,10 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     res = run_nmpc_benchmark(design.data, settings, progress=say)
     nmpc_seconds = time.perf_counter() - t0
+    if not args.no_sweep:
+        from fmu_controller.analysis.sweep import SweepSettings, run_sweep
+        say(f"setpoint sweep on the pH plant ({args.sweep_samples} samples)")
+        res["sweep"] = run_sweep(design.data, SweepSettings(samples=args.sweep_samples, seed=args.seed), progress=say)
     if args.no_design:
         res["design"] = {"seconds": None, "skipped": True}
     else:
@@ -128,6 +150,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"N = 10: ours {n10['ours']['median_ms']:.2f} ms vs baseline {n10['baseline']['median_ms']:.2f} ms "
               f"median (x{n10['ratio_median']:.1f}), {n10['ours']['failures']} failures in {n10['ours']['steps']} "
               f"steps: target (>= 3x, 0 failures) {'met' if ok else 'NOT met'}")
+    sw = res.get("sweep")
+    if sw and "baseline" in sw:
+        o = sw["ours"]
+        ok = (sw["unreached"] == 0 and sw["violations"] == 0 and sw["ratio_median"] >= 10
+              and o["p99_ms"] <= 10 * o["median_ms"] and o["max_ms"] <= 50)
+        print(f"sweep: every setpoint reached, 0 violations, >= 10x baseline median, p99 <= 10x median, "
+              f"max <= 50 ms: {'met' if ok else 'NOT met'}")
     if out is not None:
         write_text_atomic(out, json.dumps(jsonable(res), indent=1, allow_nan=False) + "\n")
         print(f"written: {out}")

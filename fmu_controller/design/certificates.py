@@ -49,6 +49,7 @@ from typing import Iterable
 import numpy as np
 
 from fmu_controller.design.model import DisturbanceSets, LureModel
+from fmu_controller.runtime.data import support as _support
 from fmu_controller.design.results import (CertificateReport, LmiCertificate, ObserverDesign,
                                            TerminalDesign, TubeDesign)
 
@@ -67,9 +68,8 @@ def min_eig(M: np.ndarray) -> float:
 
 
 def support(P_shape: np.ndarray, g: np.ndarray) -> float:
-    """max_{z' P_shape z <= 1} g'z = sqrt(g' P_shape^-1 g)."""
-    g = np.asarray(g, dtype=float).ravel()
-    return float(math.sqrt(max(g @ np.linalg.solve(P_shape, g), 0.0)))
+    """max_{z' P_shape z <= 1} g'z = sqrt(g' P_shape^-1 g) (fmu_controller.runtime.data.support)."""
+    return _support(P_shape, 1.0, g)
 
 
 def local_indices(h: np.ndarray) -> list[int]:

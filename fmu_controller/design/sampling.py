@@ -26,6 +26,7 @@ from fmu_controller.design import certificates as cert
 from fmu_controller.design.model import DisturbanceSets, LureModel
 from fmu_controller.design.results import ObserverDesign, TubeDesign
 from fmu_controller.design.support import tightening
+from fmu_controller.runtime.data import ellipsoid_samples  # noqa: F401 - one definition, used here and by verify
 
 #: relative tolerance of a sampled inequality (lhs <= rhs + REL_TOL * scale + ABS_TOL)
 REL_TOL = 1e-9
@@ -48,17 +49,6 @@ class SampledCheck:
     def to_dict(self) -> dict:
         return {"name": self.name, "samples": self.samples, "violations": self.violations,
                 "worst_margin": self.worst_margin}
-
-
-def ellipsoid_samples(shape: np.ndarray, k: int, rng: np.random.Generator, boundary_fraction: float = 0.5):
-    """k points of E(shape) = {z : z' shape z <= 1} (columns); a fraction on the boundary."""
-    n = shape.shape[0]
-    g = rng.standard_normal((n, k))
-    g /= np.linalg.norm(g, axis=0, keepdims=True)
-    r = rng.uniform(0, 1, k) ** (1.0 / n)
-    r[: int(boundary_fraction * k)] = 1.0
-    Lc = np.linalg.cholesky(np.linalg.inv(cert.sym(shape)))
-    return Lc @ (g * r)
 
 
 def _box(half: np.ndarray, k: int, rng) -> np.ndarray:

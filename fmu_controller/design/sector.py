@@ -95,12 +95,6 @@ def get_sigmoid(name: str) -> Sigmoid:
         raise DesignInputError(str(exc)) from None
 
 
-def q_of(sigmoid: Any, v: np.ndarray) -> np.ndarray:
-    """q(v) = v - sigma(v) element-wise."""
-    v = np.asarray(v, dtype=float)
-    return v - np.asarray(sigmoid.value(v), dtype=float)
-
-
 def dq_of(sigmoid: Any, v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=float)
     return 1.0 - np.asarray(sigmoid.derivative(v), dtype=float)

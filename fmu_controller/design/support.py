@@ -34,12 +34,11 @@ import numpy as np
 from fmu_controller.design import certificates as cert
 from fmu_controller.design.model import DisturbanceSets, LureModel
 from fmu_controller.design.results import ObserverDesign, TerminalDesign, TubeDesign
+from fmu_controller.runtime.data import support
+from fmu_controller.runtime.terminal import closed_form_gamma
 
 
-def support_ellipsoid(P: np.ndarray, gamma: float, c: np.ndarray) -> float:
-    """max_{z' P z <= gamma} c'z = sqrt(gamma c' P^-1 c)."""
-    c = np.asarray(c, float).ravel()
-    return float(math.sqrt(max(gamma * (c @ np.linalg.solve(P, c)), 0.0)))
+support_ellipsoid = support   # max_{z' P z <= gamma} c'z = sqrt(gamma c' P^-1 c), one definition
 
 
 def tightening(m: LureModel, sets: DisturbanceSets, o: ObserverDesign, t: TubeDesign) -> dict:
@@ -77,31 +76,22 @@ def static_law_certified(m: LureModel, tight: dict, x_bar, u_bar, y_min, y_max, 
 
 def terminal_gamma(m: LureModel, K: np.ndarray, f: TerminalDesign, tight: dict, bounds: dict,
                    x_bar, u_bar) -> float:
-    """Closed-form gamma_f(x_bar, u_bar) for the fixed P_f; 0.0 if the setpoint admits no
+    """Closed-form gamma_f(x_bar, u_bar) for the fixed P_f (the formula of
+    fmu_controller.runtime.terminal, on the design's objects); 0.0 if the setpoint admits no
     terminal set (some b_r <= 0)."""
     x_bar, u_bar = np.asarray(x_bar, float).ravel(), np.asarray(u_bar, float).ravel()
     vs = m.At @ x_bar + m.Bt @ u_bar
     AtK = m.At + m.Bt @ K
-    rows, bs = [], []
     y = m.C @ x_bar
+    rows = []
     for r in range(m.p):
-        rows += [m.C[r], m.C[r]]
-        bs += [bounds["y_hi"][r] - y[r], y[r] - bounds["y_lo"][r]]
+        rows += [("output_upper", m.C[r], bounds["y_hi"][r] - y[r]), ("output_lower", m.C[r], y[r] - bounds["y_lo"][r])]
     for s in range(m.m):
-        rows += [K[s], K[s]]
-        bs += [bounds["u_hi"][s] - u_bar[s], u_bar[s] - bounds["u_lo"][s]]
+        rows += [("input_upper", K[s], bounds["u_hi"][s] - u_bar[s]), ("input_lower", K[s], u_bar[s] - bounds["u_lo"][s])]
     from fmu_controller.design.sector import v_bar_vector
     vf = v_bar_vector(f.h, m.sigmoid)
     for i in range(m.nu):
         lim = min(tight["v_nominal"][i], vf[i])
         if math.isfinite(lim):
-            rows.append(AtK[i])
-            bs.append(lim - abs(vs[i]))
-    g = math.inf
-    for row, b in zip(rows, bs):
-        if b <= 0:
-            return 0.0
-        den = float(row @ np.linalg.solve(f.P_f, row))
-        if den > 0:
-            g = min(g, b * b / den)
-    return g
+            rows.append(("locality", AtK[i], lim - abs(vs[i])))
+    return closed_form_gamma(rows, f.P_f).gamma_f

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -138,6 +137,3 @@ def design_model(model: RnnModel, spec: DisturbanceSpec, model_doc: dict | None 
 def to_physical_halfwidth(values, scale) -> list[float]:
     return (np.asarray(values, float) * np.asarray(scale, float)).tolist()
 
-
-def model_from_any(obj: Any) -> RnnModel:
-    return obj if isinstance(obj, RnnModel) else RnnModel.from_dict(obj)

@@ -1,17 +1,27 @@
 """Runtime of the certified RNN tube NMPC (numpy + casadi only; never imports cvxpy).
 
+This package (and what it imports: fmu_controller.errors, fmu_controller.rnn's model,
+normalisation, reformulation, sigmoid, structure and equilibrium modules, and for the
+loader fmu_controller.artefact / fmu_controller.fileio) is what the controller FMU carries.
+
 Modules (paper labels in each docstring):
-- data        ControllerData: every design quantity the runtime needs, normalised units
-- terminal    closed-form gamma_f(x_bar, u_bar) (Step 3f / opt:terminal_ingredients)
-- setpoint    equilibrium, admissibility (ass:output_reference_constr), gamma_f, static cert.
-- observer    eq:observer_dynamics with physical-unit I/O
-- static_law  eq:control_law_tracking with its certificate status
-- fhocp       opt:NMPC as a stage-ordered SX NLP, and the same constraints in numpy
-- nmpc        tube NMPC: FATROP then IPOPT, acceptance check, fallback (eq:control_law_aux)
-- controller  observer + NMPC / static law in physical units: what the FMU adapter calls
-- baseline    plain CasADi Opti + IPOPT formulation of the same FHOCP (benchmark reference)
-- bench       closed-loop benchmark (RNN plant, bounded disturbances, setpoint changes)
-- synthetic   hand-made ControllerData (certified small case; plausible uncertified data)
-- status      status strings and codes
+- data         ControllerData: every design quantity the runtime needs, normalised units;
+               the ellipsoid support function and ellipsoid sampling
+- design_data  load a design artefact for the runtime (schema, hash, shapes), cvxpy-free
+- terminal     closed-form gamma_f(x_bar, u_bar) (Step 3f / opt:terminal_ingredients)
+- setpoint     equilibrium table, admissibility (ass:output_reference_constr), gamma_f
+- observer     eq:observer_dynamics with physical-unit I/O
+- static_law   eq:control_law_tracking (and the auxiliary law) with its certificate status
+- fhocp        opt:NMPC as a stage-ordered SX NLP, its condensed restriction, the same
+               constraints in numpy, the acceptance check
+- nmpc         tube NMPC: reference governor, one SQP solve per step with an iteration
+               budget, certified candidate (eq:control_law_aux)
+- controller   observer + NMPC / static law in physical units: what the FMU adapter calls
+- state        JSON-safe snapshots (get_state / set_state)
+- fastcall     CasADi Functions called on bound numpy buffers
+- status       status strings and codes
+
+Benchmarks, the plain Opti + IPOPT baseline and hand-made test cases live in
+fmu_controller.analysis (not bundled).
 """
 from fmu_controller.runtime.data import ControllerData, in_ellipsoid, support  # noqa: F401

@@ -148,8 +148,7 @@ class OutputFeedbackController:
         if self.nmpc is None:
             t = self.static.target
             return t, t, S.TARGET_REQUEST if t is not None else S.TARGET_NONE
-        req = self.nmpc.target
-        tracked = self.nmpc.plan.target if self.nmpc.plan is not None else req
+        req, tracked = self.nmpc.target, self.nmpc.tracked
         if req is None:
             return None, None, S.TARGET_NONE
         return req, tracked, S.TARGET_REQUEST if tracked is req else S.TARGET_GOVERNED
@@ -173,7 +172,7 @@ class OutputFeedbackController:
             clipped, failures = r.clipped, self.nmpc.failures
             if r.message:
                 msgs.append(r.message)
-            certified = d.certified and status in (S.OPTIMAL, S.OPTIMAL_SECOND, S.SETPOINT_PENDING)
+            certified = d.certified and status in S.CERTIFIED_STATUSES
         else:
             res = self.static.control(x_hat)
             status, solver, t_s, failures = S.STATIC, "", 0.0, 0

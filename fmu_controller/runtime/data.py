@@ -74,6 +74,27 @@ def in_ellipsoid(z: np.ndarray, P: np.ndarray, gamma: float = 1.0, rel_tol: floa
     return bool(float(z @ P @ z) <= gamma * (1.0 + rel_tol))
 
 
+def ellipsoid_samples(shape: np.ndarray, k: int, rng: np.random.Generator, boundary_fraction: float = 0.0):
+    """k points of E(shape) = {z : z' shape z <= 1} as columns: uniform inside, except that the
+    first ``boundary_fraction`` of them lie on the boundary (worst cases for sampled checks)."""
+    shape = np.asarray(shape, float)
+    n = shape.shape[0]
+    if n == 0:
+        return np.zeros((0, k))
+    g = rng.standard_normal((n, k))
+    g /= np.linalg.norm(g, axis=0, keepdims=True)
+    r = rng.uniform(0, 1, k) ** (1.0 / n)
+    r[: int(boundary_fraction * k)] = 1.0
+    Lc = np.linalg.cholesky(np.linalg.inv(0.5 * (shape + shape.T)))
+    return Lc @ (g * r)
+
+
+def sample_ellipsoid(rng: np.random.Generator, Q: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """One uniform sample of {z : z' Q z <= scale^2} (a disturbance at the design bound when
+    scale = 1)."""
+    return scale * ellipsoid_samples(Q, 1, rng)[:, 0]
+
+
 @dataclass(frozen=True, eq=False)
 class ControllerData:
     model: RnnModel
@@ -251,4 +272,4 @@ def _jsonable(v: float) -> float | str:
     return v if math.isfinite(v) else ("inf" if v > 0 else "-inf")
 
 
-__all__ = ["ControllerData", "support", "in_ellipsoid", "TIGHTENING_TOL"]
+__all__ = ["ControllerData", "support", "in_ellipsoid", "ellipsoid_samples", "sample_ellipsoid", "TIGHTENING_TOL"]

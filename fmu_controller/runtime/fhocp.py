@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from fmu_controller.runtime.data import ControllerData
+from fmu_controller.runtime.fastcall import Buffered
 from fmu_controller.runtime.setpoint import Target
 
 
@@ -52,7 +53,7 @@ class Fhocp:
         self.n, self.m, self.p_out = mdl.n, mdl.m, mdl.p
         self.loc_idx = np.flatnonzero(np.isfinite(data.v_bar_nominal))
         self.nz = self.N * (self.n + self.m) + self.n
-        self.np_ = 2 * self.n + self.m + 1
+        self.np_ = 3 * self.n + 2 * self.m + 1
         self._build()
 
     # layout ---------------------------------------------------------------------------------
@@ -77,14 +78,23 @@ class Fhocp:
         us = np.array([z[self.u_slice(k)] for k in range(self.N)])
         return xs, us
 
-    def params(self, x_hat, target: Target) -> np.ndarray:
+    def params(self, x_hat, target: Target, cost_target: Target | None = None) -> np.ndarray:
+        """p = [x_hat, x_bar, u_bar, 1/gamma_f, x_c, u_c]: the terminal set of ``target`` and
+        the cost centred at ``cost_target`` (default: the same target, the printed problem)."""
         inv = 0.0 if math.isinf(target.gamma_f) else 1.0 / target.gamma_f
-        return np.concatenate([np.asarray(x_hat, float).ravel(), target.x_bar, target.u_bar, [inv]])
+        c = target if cost_target is None else cost_target
+        return np.concatenate([np.asarray(x_hat, float).ravel(), target.x_bar, target.u_bar, [inv], c.x_bar, c.u_bar])
 
     # one constraint definition, evaluated with casadi (SX) or numpy ---------------------------
     def _constraints(self, z, p, step, xp) -> list:
-        d, n, m, N = self.data, self.n, self.m, self.N
-        x_hat, x_bar, inv_gf = p[0:n], p[n:2 * n], p[2 * n + m]
+        n, m, N = self.n, self.m, self.N
+        x_bar, inv_gf = p[n:2 * n], p[2 * n + m]
+        dN = z[self.x_slice(N)] - x_bar
+        return self.path_constraints(z, p[0:n], step, xp) + [_norm(_quad(dN, self.data.P_f, xp) * inv_gf, xp)]
+
+    def path_constraints(self, z, x_hat, step, xp) -> list:
+        """Every row but the terminal one (dyn, init, out, loc per stage), as a list of parts."""
+        d, N = self.data, self.N
         cast = ca.DM if xp is ca else np.asarray
         At, Bt, C = cast(d.model.At[self.loc_idx]), cast(d.model.Bt[self.loc_idx]), cast(d.model.C)
         parts = []
@@ -93,17 +103,15 @@ class Fhocp:
             parts.append(xk1 - step(xk, uk))
             if k == 0:
                 e = x_hat - xk
-                parts.append(_quad(e, d.P_c_scaled, xp))
+                parts.append(_norm(_quad(e, d.P_c_scaled, xp), xp))
             parts.append(C @ xk)
             if self.loc_idx.size:
                 parts.append(At @ xk + Bt @ uk)
-        dN = z[self.x_slice(N)] - x_bar
-        parts.append(_quad(dN, d.P_f, xp) * inv_gf)
         return parts
 
     def _cost(self, z, p, xp):
         d, n, m, N = self.data, self.n, self.m, self.N
-        x_bar, u_bar = p[n:2 * n], p[2 * n:2 * n + m]
+        x_bar, u_bar = p[2 * n + m + 1:3 * n + m + 1], p[3 * n + m + 1:3 * n + 2 * m + 1]
         J = 0
         for k in range(N):
             J = J + _quad(z[self.x_slice(k)] - x_bar, d.Lambda_x, xp) + _quad(z[self.u_slice(k)] - u_bar, d.Lambda_u, xp)
@@ -119,6 +127,7 @@ class Fhocp:
         self.nlp = {"x": z, "p": p, "f": J, "g": g}
         self.g_function = ca.Function("fhocp_g", [z, p], [g], ["z", "p"], ["g"])
         self.cost_function = ca.Function("fhocp_J", [z, p], [J], ["z", "p"], ["J"])
+        self._check = Buffered(ca.Function("fhocp_check", [z, p], [g, J], ["z", "p"], ["g", "J"]))
         # rows and bounds
         rows, lo, hi, lo_t, hi_t = [], [], [], [], []
         vb = d.v_bar_nominal[self.loc_idx]
@@ -147,6 +156,58 @@ class Fhocp:
             lbx[s], ubx[s] = d.u_min_t + b, d.u_max_t - b
             lbx_t[s], ubx_t[s] = d.u_min_t, d.u_max_t
         self.lbx, self.ubx, self.lbx_true, self.ubx_true = lbx, ubx, lbx_t, ubx_t
+        self.condensed_nlp = self.condensed_z = None
+
+    def build_condensed(self) -> None:
+        """A restriction of the problem for the per-step SQP, condensed (single shooting).
+
+        The initial nominal state is confined to the segment between the estimate and the
+        initial state x~0_c of a reference plan (the certified candidate),
+        x~0 = x_hat + theta (x~0_c - x_hat), theta in [0, 1]: both ends satisfy the init row
+        (e = 0, and the candidate's e), so every point of the segment does (the tube is
+        convex) and the init row can be dropped. Decision w = [theta, u~0, ..., u~(N-1)];
+        x~(tau+1) = f(x~tau, u~tau) are expressions of w (every iterate is a trajectory of the
+        model); rows = the multiple-shooting rows without dyn and init, same bounds;
+        parameters [p, x~0_c]. Every feasible point is feasible for opt:NMPC and the
+        candidate itself is one (theta = 1), so warm-started from it the SQP starts feasible
+        and its result can be compared with it (the runtime re-checks the result anyway).
+        Reasons: n + N m -> 1 + N m variables, no dynamics defects, and no badly scaled init
+        ellipsoid (P_c/gamma_c has a condition number of about 1e5 on the pH design; without
+        its curvature, which the first SQP steps do not have, full steps left the tube by
+        orders of magnitude). ``condensed_z(w, p)`` maps w to z."""
+        d, n, m, N = self.data, self.n, self.m, self.N
+        f = d.model.casadi_step()
+        w0 = ca.SX.zeros(d.model.d, 1)
+        w, p = ca.SX.sym("w", 1 + N * m), ca.SX.sym("p", self.np_ + n)
+        x_hat, x0c = p[:n], p[self.np_:]
+        xs, parts_z = [x_hat + w[0] * (x0c - x_hat)], []
+        for k in range(N):
+            uk = w[1 + k * m:1 + (k + 1) * m]
+            parts_z += [xs[-1], uk]
+            xs.append(f(xs[-1], uk, w0)[0])
+        z = ca.vertcat(*parts_z, xs[-1])
+        parts = self._constraints(z, p[:self.np_], lambda x, u: f(x, u, w0)[0], ca)
+        keep = [i for i, r in enumerate(self.rows) if not (r.equality or r.name == "init")]
+        g = ca.vertcat(*[parts[i] for i in keep])
+        rows = np.concatenate([np.arange(self.rows[i].start, self.rows[i].start + self.rows[i].size) for i in keep])
+        self.condensed_nlp = {"x": w, "p": p, "f": self._cost(z, p[:self.np_], ca), "g": g}
+        self.condensed_lbg, self.condensed_ubg = self.lbg[rows], self.ubg[rows]
+        u_idx = np.concatenate([np.arange(self.u_slice(k).start, self.u_slice(k).stop) for k in range(N)])
+        self.condensed_lbx = np.concatenate([[0.0], self.lbx[u_idx]])
+        self.condensed_ubx = np.concatenate([[1.0], self.ubx[u_idx]])
+        self.condensed_z = Buffered(ca.Function("fhocp_condensed_z", [w, p], [z], ["w", "p"], ["z"]))
+
+    def condense(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
+        """w of a plan relative to itself (theta = 1: x~0_c = xs[0]), and its parameter tail."""
+        return np.concatenate([[1.0], np.asarray(us, float).ravel()])
+
+    def release(self) -> None:
+        """Drop every CasADi object (expressions and Functions); the numpy twin keeps working."""
+        for b in (self._check, self.condensed_z):
+            if isinstance(b, Buffered):
+                b.release()
+        self.nlp, self.g_function, self.cost_function, self._check = None, None, None, None
+        self.condensed_nlp, self.condensed_z = None, None
 
     # numpy evaluation -------------------------------------------------------------------------
     def g_numpy(self, z, p) -> np.ndarray:
@@ -166,12 +227,20 @@ class Fhocp:
         agree to 1e-12, tests/test_runtime_fhocp.py). Either way the solver's own claims are
         not used: the constraints are re-evaluated at the returned point against the true
         (un-backed-off) bounds."""
+        return self.evaluate(z, p, evaluator)[:2]
+
+    def evaluate(self, z, p, evaluator: str = "numpy") -> tuple[float, str, float]:
+        """(violation, where, cost J) at z: :meth:`violation` and the cost from one evaluation."""
         if evaluator == "numpy":
-            g = self.g_numpy(z, p)
+            g, J = self.g_numpy(z, p), self.cost_numpy(z, p)
         elif evaluator == "casadi":
-            g = np.asarray(self.g_function(np.asarray(z, float), np.asarray(p, float)), float).ravel()
+            out = self._check(z=z, p=p)
+            g, J = out["g"], float(out["J"][0])
         else:
             raise ValueError(f"violation: evaluator must be 'numpy' or 'casadi', got {evaluator!r}")
+        return self._worst(g, z) + (J,)
+
+    def _worst(self, g: np.ndarray, z) -> tuple[float, str]:
         worst, where = 0.0, ""
         v = np.maximum(g - self.ubg_true, self.lbg_true - g)
         if v.size:
@@ -183,6 +252,18 @@ class Fhocp:
         if float(vx.max()) > worst:
             worst, where = float(vx.max()), "input_bounds"
         return worst, where
+
+
+#: smoothing of the ellipsoid rows written as norms, sqrt(e'Me + ELLIPSOID_EPS^2) <= 1
+ELLIPSOID_EPS = 1e-6
+
+
+def _norm(q, xp):
+    """sqrt(q + eps^2): an ellipsoid row e'Me <= 1 written as the smoothed norm ||e||_M <= 1
+    (positively homogeneous, so its linearisation is exact along rays: far better behaved in
+    SQP steps than the quadratic, whose gradient vanishes at the centre). sqrt(q + eps^2) <= 1
+    implies q <= 1 - eps^2 < 1: a restriction of the printed row."""
+    return (np.sqrt if xp is np else ca.sqrt)(q + ELLIPSOID_EPS ** 2)
 
 
 def _quad(e, M, xp):

@@ -1,42 +1,76 @@
-"""Tube NMPC (Section 5): FHOCP opt:NMPC solved each step, applied law eq:control_law_tube,
-fallback by the recursive-feasibility candidate.
+"""Tube NMPC (Section 5) with a reference governor and a bounded, certified solve per step.
 
-Per step, with the current estimate x_hat(k) (normalised):
-1. warm start = the previous plan shifted by one stage and completed by the auxiliary law
-   eq:control_law_aux, u~ = u_bar + K (x~ - x_bar) (cold start: the auxiliary law simulated
-   from x~0 = x_hat, clipped to U~);
-2. solve the FHOCP (fmu_controller.runtime.fhocp) with the solvers in ``settings.solvers``
-   (default FATROP with structure detection, then IPOPT); a solution is ACCEPTED only if the
-   solver reports success and the plan, re-simulated in numpy with the model, satisfies the
-   true constraints of opt:NMPC to ``check_tol``;
-3. if no solver is accepted and the setpoint changed since the last plan, the FHOCP is solved
-   for the previous target (recursively feasible by th:FHOCP_guarantees): status
-   ``setpoint_pending``, the new setpoint is retried every step;
-4. if still nothing: the shifted previous plan completed by eq:control_law_aux for the plan's
-   own target -- the candidate of the recursive-feasibility proof -- status ``fallback``,
-   counted in ``failures``; with no previous plan (infeasible start, outside the region of
-   attraction): status ``infeasible``, the static law u_bar + K (x_hat - x_bar) clipped to U,
-   counted in ``infeasible_steps``.
-FATROP (1.1.8) is only started from a primal-feasible initial guess (the shifted plan is one
-whenever the tube argument holds): on an infeasible problem started from an infeasible guess
-it was observed to never return from its restoration phase (N = 3, infeasible start), which a
-co-simulation cannot afford; IPOPT (bounded by max_iter) handles cold starts, setpoint changes
-and infeasible problems. With its default mu_init = 0.1 FATROP also
-left a FEASIBLE warm start with a full step (primal infeasibility 2.5e3 at iteration 2 on the pH
-design, N = 10) and never returned; mu_init = 1e-3 (the guess is near-optimal) avoids it in every
-closed loop of the synthetic case, yet still hung on the pH design; FATROP has no wall-time
-option and a CasADi call cannot be interrupted, so FATROP runs in a forked worker process
-(fmu_controller.runtime.watchdog) killed after ``fatrop_timeout_s``, then IPOPT is tried. FATROP's tol defaults to 1e-7: at 1e-8 it stalls at a dual
-infeasibility of about 5e-7 on some setpoint moves (primal solution already converged).
+Symbols: x_hat(k) the observer estimate, R the requested setpoint (an admissible Target of
+fmu_controller.runtime.setpoint), T the target tracked now, P = (x~, u~, T) the applied plan
+of opt:NMPC for T. One step at x_hat(k):
+
+1. Candidate. C = P shifted by one stage and completed by the auxiliary law of T,
+   u~ = u_bar + K (x~N - x_bar) (eq:control_law_aux): the candidate of the recursive-
+   feasibility proof (th:FHOCP_guarantees). It is re-checked against opt:NMPC for T at
+   x_hat(k) by :meth:`Fhocp.violation` (true constraints, compiled or numpy evaluation).
+2. Governor, no solve. C satisfies every row of opt:NMPC except the terminal one for every
+   target (no other row depends on the target), so C is feasible for a target T' iff its
+   terminal state lies in X_f(T'). Among the admissible equilibria of the table
+   (fmu_controller.runtime.setpoint.EquilibriumTable) with output between T and R, and R
+   itself, the governor takes the one closest to R whose terminal set holds x~N of C (one
+   vectorised numpy test over the table); that target T_c is certified with C as a feasible
+   plan, so the target moves without any solver call.
+3. One solve, with a fixed iteration budget. If T_c is not R, the FHOCP is attempted once
+   for an ambitious target T_a between T_c and R (at the governor's current step length,
+   which doubles after each success and halves after each failure; the first attempt after
+   a new request is R itself); the result is applied if it passes the check, and the
+   target becomes T_a. Otherwise (or when T_c = R) the FHOCP for T_c is solved from C and
+   its result is applied if it passes the check AND its cost is no larger than C's cost for
+   T_c (Scokaert, Mayne, Rawlings, "Suboptimal model predictive control (feasibility implies
+   stability)", IEEE TAC 44(3), 1999); otherwise C itself is applied (status ``candidate``,
+   certified, not a failure). The ambitious attempt replaces the T_c solve in that step
+   (``governor_second_solve`` = False) so that a step costs at most one solve.
+   Solver: CasADi sqpmethod with the active-set QP solver qrqp, exact Hessian, warm-started
+   from C and, for the dual variables, from the last accepted solve; ``max_iter`` SQP
+   iterations and ``qp_max_iter`` QP iterations bound the work of a step (iterations, not
+   wall time, so traces are deterministic). No forked process, no problem known infeasible
+   is attempted (a target whose equilibrium is inadmissible never reaches a solver).
+4. Without a certified candidate (no plan yet, or C fails its check, e.g. on a plant that
+   differs from the model): the FHOCP for T is solved from C (or, cold, from the auxiliary
+   law simulated from x_hat) by the solvers in ``settings.solvers`` in order, each with its
+   iteration limit (``cold_max_iter`` for IPOPT); a result is applied if it passes the check.
+   If none does: with a previous plan, C is applied (status ``fallback``, counted in
+   ``failures``, not certified); with none (outside the region of attraction), the static
+   law u_bar + K (x_hat - x_bar) clipped to U (status ``infeasible``).
+
+Guarantee (derivation). Let the plan applied at k be feasible for opt:NMPC with an
+admissible target T_k at x_hat(k). On the RNN plant with disturbances inside the design
+bounds, th:FHOCP_guarantees gives, for that fixed target: x_hat(k+1) - x~1 in E(P_c/gamma_c),
+the shifted plan C satisfies every row of opt:NMPC for T_k at x_hat(k+1) (X_f(T_k) is
+invariant under the auxiliary law and inside the tightened sets, A1-A4), and u, y and the
+observer error stay inside their tubes. Every rule above applies a plan that passed the
+numpy/compiled check of opt:NMPC for the target it reports (T_k, T_c or T_a, all admissible
+equilibria with their closed-form gamma_f), so the hypothesis holds again at k+1: by
+induction the FHOCP stays feasible at every step, and constraints and tubes hold whatever
+the request does. The target only moves toward R (T_c and T_a lie between T and R), and T_c
+= T is always available, so a request never makes the controller lose feasibility. For a
+fixed target the applied cost is no larger than the candidate's, which is no larger than the
+previous cost minus the stage cost (A3), so the nominal stage cost is summable and x~0 ->
+x_bar (suboptimal MPC, Scokaert-Mayne-Rawlings; robustness: Pannocchia, Rawlings, Wright,
+Systems & Control Letters 60(9), 2011). Near x_bar(T), X_f(T') holds the terminal state for
+every admissible T' close enough to T (x_bar and gamma_f are continuous on the admissible
+interval, gamma_f > 0 there), so the governor advances by a step bounded below on the
+compact set of targets between T and R, and reaches R after finitely many moves (a command
+governor argument, Gilbert and Kolmanovsky, Automatica 38(12), 2002). The ambitious attempt
+only makes the moves longer. The MPC for tracking with an artificial steady state (Limon et
+al., IEEE TAC 63(11), 2018) was tried as the alternative: with the equilibrium as decision
+variable the SQP subproblems were harder (more iterations, QP solves of seconds) and the
+setpoints were reached later, so the governor with candidate targets is used.
 
 Applied input u = u~0 + K (x_hat - x~0) (eq:control_law_tube); a final clip to U is flagged
-(it cannot act on an accepted plan: u~0 in U~ and x_hat - x~0 in E(P_c/gamma_c)).
+(it cannot act on a certified plan: u~0 in U~ and x_hat - x~0 in E(P_c/gamma_c)).
 An inadmissible setpoint (ass:output_reference_constr) keeps the last admissible one and sets
 ``setpoint_status``; nothing here raises for bad data at run time.
 """
 from __future__ import annotations
 
 import dataclasses
+import gc
 import logging
 import math
 import time
@@ -47,16 +81,21 @@ import numpy as np
 
 from fmu_controller.errors import InputError, RuntimeFailure
 from fmu_controller.runtime.data import ControllerData, in_ellipsoid
+from fmu_controller.runtime.fastcall import Buffered
 from fmu_controller.runtime.fhocp import Fhocp
 from fmu_controller.runtime.setpoint import SetpointCheck, SetpointResolver, Target
-from fmu_controller.runtime.state import decode_array, encode_array, require
-from fmu_controller.runtime.watchdog import WatchdogSolver
-from fmu_controller.runtime.status import (FALLBACK, INFEASIBLE, NO_SETPOINT, OPTIMAL, OPTIMAL_SECOND,
-                                           SETPOINT_PENDING)
+from fmu_controller.runtime.static_law import tracking_law
+from fmu_controller.runtime.state import decode_array, decode_float, encode_array, encode_float, require
+from fmu_controller.runtime.status import (CANDIDATE, FALLBACK, INFEASIBLE, NO_SETPOINT, OPTIMAL,
+                                           SUBOPTIMAL)
 
 log = logging.getLogger(__name__)
 
-KNOWN_SOLVERS = ("fatrop", "ipopt")
+KNOWN_SOLVERS = ("sqp", "ipopt")
+#: relative margin kept inside a terminal set when the governor certifies a target with C
+GOVERNOR_MARGIN = 1e-6
+#: bisection steps of the governor between the table's targets (each one equilibrium solve)
+REFINE_STEPS = 5
 
 
 class ControllerClosed(RuntimeFailure):
@@ -66,16 +105,16 @@ class ControllerClosed(RuntimeFailure):
 @dataclass(frozen=True)
 class NmpcSettings:
     horizon: int = 10
-    solvers: tuple = ("fatrop", "ipopt")
-    max_iter: int = 300
-    fatrop_max_iter: int = 100
-    fatrop_mu_init: float = 1e-3     # warm-started barrier (default 1e-1 diverged and hung, see notes)
-    fatrop_timeout_s: float = 0.1    # FATROP runs in a watchdog worker process; 0 = in-process
-    fatrop_guess_tol: float = 1e-6   # FATROP only from a guess violating opt:NMPC by at most this
-    tol: float = 1e-7      # FATROP stalls at dual infeasibility ~5e-7 on some setpoint moves at 1e-8
+    solvers: tuple = ("sqp", "ipopt")  # first: every step (budget); the rest only without a certified plan
+    max_iter: int = 10               # SQP iterations per solve (the budget of a step)
+    qp_max_iter: int = 200           # active-set iterations per QP (qrqp)
+    cold_max_iter: int = 300         # IPOPT iterations (cold starts, feasible_at)
+    tol: float = 1e-7                # IPOPT tolerance
     backoff: float = 1e-6
     check_tol: float = 1e-9
     check_evaluator: str = "casadi"  # acceptance check: compiled g ("casadi") or the numpy twin
+    governor: bool = True            # move the tracked target toward an unreachable request
+    governor_lookahead: bool = False  # after a failed ambitious solve, solve for T_c with the request's cost
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "solvers", tuple(self.solvers))
@@ -83,14 +122,16 @@ class NmpcSettings:
             raise InputError(f"nmpc.check_evaluator: 'casadi' or 'numpy', got {self.check_evaluator!r}")
         if int(self.horizon) < 1:
             raise InputError(f"nmpc.horizon: must be >= 1, got {self.horizon}")
-        if not self.solvers or any(s not in KNOWN_SOLVERS for s in self.solvers):
-            raise InputError(f"nmpc.solvers: {list(self.solvers)}; known: {list(KNOWN_SOLVERS)}")
-        for name in ("tol", "backoff", "check_tol", "fatrop_guess_tol", "fatrop_mu_init", "fatrop_timeout_s"):
+        if not self.solvers or any(s not in KNOWN_SOLVERS for s in self.solvers) or \
+                len(set(self.solvers)) != len(self.solvers):
+            raise InputError(f"nmpc.solvers: {list(self.solvers)}; known: {list(KNOWN_SOLVERS)} (each once)")
+        for name in ("tol", "backoff", "check_tol"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"nmpc.{name}: must be finite and >= 0")
-        if int(self.max_iter) < 1 or int(self.fatrop_max_iter) < 1:
-            raise InputError("nmpc.max_iter / nmpc.fatrop_max_iter: must be >= 1")
+        for name in ("max_iter", "qp_max_iter", "cold_max_iter"):
+            if int(getattr(self, name)) < 1:
+                raise InputError(f"nmpc.{name}: must be >= 1")
 
     @staticmethod
     def from_dict(d: dict) -> "NmpcSettings":
@@ -114,23 +155,24 @@ class NmpcResult:
     u_nominal: np.ndarray         # u~(k)
     x_nominal: np.ndarray         # x~(k)
     status: str
-    solver: str                   # solver that produced the plan ("" for fallback / infeasible)
+    solver: str                   # solver that produced the plan ("" for candidate / fallback / infeasible)
     solve_time_s: float
     iterations: int
     cost: float
-    attempts: tuple               # (solver, return_status, accepted, violation) per try
+    attempts: tuple               # (solver, target y_bar, return_status, accepted, violation) per solve
     clipped: bool
     plan: Plan | None
     message: str = ""
 
 
-def _solver_options(name: str, fh: Fhocp, s: NmpcSettings) -> dict:
-    if name == "fatrop":
-        return {"structure_detection": "auto", "equality": fh.equality, "print_time": False, "debug": False,
-                "fatrop": {"print_level": 0, "max_iter": int(s.fatrop_max_iter), "tol": float(s.tol),
-                           "mu_init": float(s.fatrop_mu_init)}}
-    return {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(s.max_iter),
-                                           "tol": float(s.tol)}}
+@dataclass(frozen=True, eq=False)
+class _Solve:
+    plan: Plan | None             # re-simulated plan that passed the check, else None
+    cost: float
+    iterations: int
+    converged: bool
+    attempt: tuple
+    lam: tuple | None             # (lam_x, lam_g) of the solve, for the next warm start
 
 
 class TubeNmpc:
@@ -139,34 +181,68 @@ class TubeNmpc:
     def __init__(self, data: ControllerData, settings: NmpcSettings | None = None,
                  resolver: SetpointResolver | None = None) -> None:
         self.data = data
-        self.settings = settings or NmpcSettings()
-        self.fhocp = Fhocp(data, self.settings.horizon, self.settings.backoff)
+        self.settings = s = settings or NmpcSettings()
+        self.fhocp = Fhocp(data, s.horizon, s.backoff)
         self.resolver = resolver or SetpointResolver(data)
         t0 = time.perf_counter()
-        self._solvers = {}
-        for name in self.settings.solvers:
-            sol = ca.nlpsol(f"fhocp_{name}", name, self.fhocp.nlp, _solver_options(name, self.fhocp, self.settings))
-            timeout = self.settings.fatrop_timeout_s if name == "fatrop" else 0.0
-            fh = self.fhocp
-            bounds = dict(lbx=fh.lbx, ubx=fh.ubx, lbg=fh.lbg, ubg=fh.ubg)  # constant: kept by the worker
-            self._solvers[name] = WatchdogSolver(sol, timeout, fixed_args=bounds) if timeout > 0 else sol
+        self._solvers: dict = {}
+        for name in s.solvers:
+            self._solvers[name] = self._build(name, s.max_iter)
+        self._cold = None            # IPOPT with cold_max_iter, built on first need
+        self._table_arrays()
         self.build_seconds = time.perf_counter() - t0
         self._closed = False
-        self.target: Target | None = None
+        self.target: Target | None = None       # the request R (last admissible one)
         self.setpoint_status = "none"
         self.setpoint_message = ""
         self.plan: Plan | None = None
-        self.failures = 0            # steps on the fallback plan (no solver accepted)
+        self._lam: tuple | None = None           # dual warm start
+        self._step_len = math.inf                # governor's ambitious step (normalised output)
+        self.failures = 0            # steps on an uncertified fallback plan
         self.infeasible_steps = 0    # steps without any plan (static law used)
-        self.second_solver_steps = 0
-        self.pending_steps = 0
+        self.candidate_steps = 0     # steps on the certified candidate (no solve result accepted)
+        self.suboptimal_steps = 0    # accepted solves stopped by the iteration budget
+        self.governed_steps = 0      # steps whose tracked target is not the request
+
+    def _build(self, name: str, max_iter: int) -> Buffered:
+        """An nlpsol of the FHOCP with its constant bounds bound once (fastcall.Buffered)."""
+        s, fh = self.settings, self.fhocp
+        if name == "sqp":
+            opts = {"qpsol": "qrqp", "max_iter": int(max_iter), "print_header": False, "print_iteration": False,
+                    "print_status": False, "print_time": False, "error_on_fail": False,
+                    "tol_pr": 1e-9, "tol_du": 1e-8,
+                    "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
+                                      "error_on_fail": False, "max_iter": int(s.qp_max_iter)}}
+            if fh.condensed_nlp is None:
+                fh.build_condensed()
+            sol = Buffered(ca.nlpsol("fhocp_sqp", "sqpmethod", fh.condensed_nlp, opts))
+            for k, v in (("lbx", fh.condensed_lbx), ("ubx", fh.condensed_ubx), ("lbg", fh.condensed_lbg),
+                         ("ubg", fh.condensed_ubg)):
+                sol.inputs[k][...] = v
+            return sol
+        opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iter),
+                                               "tol": float(s.tol)}}
+        sol = Buffered(ca.nlpsol("fhocp_ipopt", "ipopt", fh.nlp, opts))
+        for k, v in (("lbx", fh.lbx), ("ubx", fh.ubx), ("lbg", fh.lbg), ("ubg", fh.ubg)):
+            sol.inputs[k][...] = v
+        return sol
+
+    def _table_arrays(self) -> None:
+        tb = self.resolver.table
+        ok = tb.admissible
+        self._tab_idx = np.flatnonzero(ok)
+        self._tab_x = tb.x[ok]
+        self._tab_y = tb.y[ok]
+        self._tab_gf = tb.gamma_f[ok]
 
     # setpoints ------------------------------------------------------------------------------
     def set_setpoint(self, y_bar) -> SetpointCheck:
-        """Request y_bar (normalised). Admissible: tracked from now on. Otherwise the last
-        admissible target is kept and ``setpoint_status`` = 'setpoint_inadmissible'."""
+        """Request y_bar (normalised). Admissible: the new request R. Otherwise the last
+        admissible request is kept and ``setpoint_status`` = 'setpoint_inadmissible'."""
         chk = self.resolver.check(y_bar)
         if chk.admissible:
+            if self.target is None or chk.target is not self.target:
+                self._step_len = math.inf        # the governor's first try: the request itself
             self.target = chk.target
             self.setpoint_status, self.setpoint_message = "ok", ""
         else:
@@ -176,11 +252,16 @@ class TubeNmpc:
 
     def reset(self) -> None:
         """Forget the plan (the next step starts cold)."""
-        self.plan = None
+        self.plan, self._lam = None, None
+
+    @property
+    def tracked(self) -> Target | None:
+        """The target tracked now: the plan's target, or the request before any plan."""
+        return self.plan.target if self.plan is not None else self.target
 
     # plans ------------------------------------------------------------------------------------
     def _aux(self, target: Target, x: np.ndarray) -> np.ndarray:
-        return target.u_bar + self.data.K @ (x - target.x_bar)
+        return tracking_law(self.data, target, x)
 
     def shifted(self, plan: Plan, target: Target | None = None) -> Plan:
         """The recursive-feasibility candidate: drop stage 0, append u~ = aux(x~N), x~N+1 = f(.)."""
@@ -188,7 +269,7 @@ class TubeNmpc:
         uN = self._aux(t, plan.xs[-1])
         xs = np.vstack([plan.xs[1:], self.data.model.step(plan.xs[-1], uN)[None, :]])
         us = np.vstack([plan.us[1:], uN[None, :]])
-        return Plan(xs, us, plan.target)
+        return Plan(xs, us, t)
 
     def cold_plan(self, x_hat: np.ndarray, target: Target) -> Plan:
         N, mdl, d = self.fhocp.N, self.data.model, self.data
@@ -206,141 +287,268 @@ class TubeNmpc:
             xs[k + 1] = self.data.model.step(xs[k], us[k])
         return Plan(xs, us.copy(), target)
 
-    # solving ----------------------------------------------------------------------------------
-    def _try(self, name: str, x_hat: np.ndarray, target: Target, guess: Plan):
+    def _check(self, plan: Plan, x_hat: np.ndarray) -> tuple[float, str, float]:
+        """(violation of opt:NMPC for plan.target at x_hat, row, cost J)."""
         fh = self.fhocp
-        p = fh.params(x_hat, target)
-        z0 = fh.pack(guess.xs, guess.us)
-        x0 = z0[fh.x_slice(0)]
-        if np.max(np.abs(x0 - x_hat)) < 1e-10:
-            # an initial guess exactly at x_hat makes the init-ellipsoid gradient vanish there, on
-            # which FATROP 1.1.8 stalls (zero step, dual infeasibility 1); a 1e-9 nudge avoids it
-            z0[fh.x_slice(0)] = x0 + 1e-9
-        solver = self._solvers[name]
-        try:
-            if isinstance(solver, WatchdogSolver):
-                res, st = solver(x0=z0, p=p)  # the bounds were handed to the worker once
-                if res is None:
-                    return None, (name, st["return_status"], False, math.inf), 0, math.nan
+        return fh.evaluate(fh.pack(plan.xs, plan.us), fh.params(x_hat, plan.target), self.settings.check_evaluator)
+
+    # governor -----------------------------------------------------------------------------------
+    def _segment(self, frm: Target, to: Target) -> np.ndarray:
+        """Table rows (indices into the admissible arrays) strictly between frm and to, or at to."""
+        y0, y1 = float(frm.y_bar[0]), float(to.y_bar[0])
+        y = self._tab_y
+        return np.flatnonzero((y - y0) * (y1 - y0) > 0) if y0 != y1 else np.zeros(0, int)
+
+    def _govern(self, cand: Plan, request: Target) -> Target:
+        """Step 2 of the module docstring: the admissible target closest to the request whose
+        terminal set holds the candidate's terminal state (the candidate's own target if none)."""
+        t, d = cand.target, self.data
+        if t is request:
+            return t
+        xN = cand.xs[-1]
+        e = xN - request.x_bar
+        if float(e @ d.P_f @ e) <= request.gamma_f * (1.0 - GOVERNOR_MARGIN):
+            return request
+        idx = self._segment(t, request)
+        if idx.size:
+            D = self._tab_x[idx] - xN
+            q = np.einsum("ij,jk,ik->i", D, d.P_f, D)
+            ok = idx[q <= self._tab_gf[idx] * (1.0 - GOVERNOR_MARGIN)]
+            if ok.size:
+                y1 = float(request.y_bar[0])
+                best = ok[int(np.argmin(np.abs(self._tab_y[ok] - y1)))]
+                return self.resolver.table.target(int(self._tab_idx[best]))
+        return self._refine(xN, t, request, idx)
+
+    def _refine(self, xN: np.ndarray, t: Target, request: Target, idx: np.ndarray) -> Target:
+        """No table target beyond t holds x~N (near the ends of the admissible interval the
+        terminal sets are smaller than the table's spacing): bisect on the output between t
+        and the next table target (or the request) with exact equilibria of the resolver."""
+        d = self.data
+        y0 = float(t.y_bar[0])
+        y1 = float(request.y_bar[0])
+        if idx.size:
+            y1 = float(self._tab_y[idx[int(np.argmin(np.abs(self._tab_y[idx] - y0)))]])
+        best, lo, hi = t, 0.0, 1.0
+        for _ in range(REFINE_STEPS):
+            a = 0.5 * (lo + hi)
+            chk = self.resolver.check([y0 + a * (y1 - y0)])
+            tt = chk.target
+            ok = chk.admissible
+            if ok:
+                e = xN - tt.x_bar
+                ok = float(e @ d.P_f @ e) <= tt.gamma_f * (1.0 - GOVERNOR_MARGIN)
+            if ok:
+                best, lo = tt, a
             else:
-                res = solver(x0=z0, p=p, lbx=fh.lbx, ubx=fh.ubx, lbg=fh.lbg, ubg=fh.ubg)
-                st = solver.stats()
+                hi = a
+        return best
+
+    def _ambitious(self, frm: Target, request: Target) -> Target:
+        """The target of the governor's solve: the request, or the table target at the current
+        step length from frm toward it."""
+        y0, y1 = float(frm.y_bar[0]), float(request.y_bar[0])
+        if abs(y1 - y0) <= self._step_len:
+            return request
+        idx = self._segment(frm, request)
+        if idx.size == 0:
+            return request
+        goal = y0 + math.copysign(self._step_len, y1 - y0)
+        best = idx[int(np.argmin(np.abs(self._tab_y[idx] - goal)))]
+        return self.resolver.table.target(int(self._tab_idx[best]))
+
+    # solving ----------------------------------------------------------------------------------
+    def _solver(self, name: str, cold: bool):
+        if cold and name == "ipopt":
+            if self._cold is None:
+                self._cold = self._build("ipopt", self.settings.cold_max_iter)
+            return self._cold
+        return self._solvers[name]
+
+    def _solve(self, name: str, x_hat: np.ndarray, guess: Plan, cold: bool = False,
+               cost_target: Target | None = None) -> _Solve:
+        """One solve of opt:NMPC for guess.target from guess (its cost centred at cost_target if
+        given); the plan only if it passes the check of opt:NMPC for guess.target."""
+        fh, target = self.fhocp, guess.target
+        p = fh.params(x_hat, target, cost_target)
+        solver = self._solver(name, cold)
+        condensed = name == "sqp"
+        if condensed:
+            p = np.concatenate([p, guess.xs[0]])   # the segment x_hat -> x~0 of the guess
+        y_t = float(target.y_bar[0])
+        if condensed:
+            lam = self._lam if self._lam is not None else (0.0, 0.0)
+            args = dict(x0=fh.condense(guess.xs, guess.us), lam_x0=lam[0], lam_g0=lam[1])
+        else:
+            args = dict(x0=fh.pack(guess.xs, guess.us), lam_x0=0.0, lam_g0=0.0)
+        try:
+            res = solver(p=p, **args)
         except RuntimeError as exc:  # evaluation error inside the solver
-            return None, (name, f"error: {exc}", False, math.inf), 0, math.nan
-        ok = bool(st.get("success", False))
+            return _Solve(None, math.nan, 0, False, (name, y_t, f"error: {exc}", False, math.inf), None)
+        st = solver.stats()
         it = int(st.get("iter_count", 0) or 0)
-        z = np.asarray(res["x"], float).ravel()
-        xs, us = fh.unpack(z)
-        plan = self._resimulate(xs[0], us, target)
-        viol, where = fh.violation(fh.pack(plan.xs, plan.us), p, evaluator=self.settings.check_evaluator)
-        accepted = ok and np.all(np.isfinite(z)) and viol <= self.settings.check_tol
-        attempt = (name, str(st.get("return_status", "")), bool(accepted), float(viol) if where else 0.0)
-        return (plan if accepted else None), attempt, it, float(res["f"])
-
-    def _order(self, x_hat: np.ndarray, target: Target, guess: Plan) -> tuple:
-        """Solvers to try: FATROP only from a primal-feasible initial guess (see module notes)."""
-        names = self.settings.solvers
-        if "fatrop" not in names:
-            return names
-        fh = self.fhocp
-        viol, _ = fh.violation(fh.pack(guess.xs, guess.us), fh.params(x_hat, target),
-                               evaluator=self.settings.check_evaluator)
-        if viol <= self.settings.fatrop_guess_tol:
-            return names
-        rest = tuple(n for n in names if n != "fatrop")
-        return rest
-
-    def _solve(self, x_hat: np.ndarray, target: Target, guess: Plan):
-        attempts, iters = [], 0
-        for i, name in enumerate(self._order(x_hat, target, guess)):
-            plan, att, it, cost = self._try(name, x_hat, target, guess)
-            attempts.append(att)
-            iters += it
-            if plan is not None:
-                return plan, name, i, attempts, iters, cost
-        return None, "", -1, attempts, iters, math.nan
+        w = res["x"].copy()
+        if not np.all(np.isfinite(w)):
+            return _Solve(None, math.nan, it, False, (name, y_t, "non-finite result", False, math.inf), None)
+        if condensed:
+            # the compiled single-shooting trajectory is the model's simulation of the inputs
+            xs, us = fh.unpack(fh.condensed_z(w=w, p=p)["z"])
+            plan = Plan(xs, us, target)
+        else:
+            xs, us = fh.unpack(w)
+            plan = self._resimulate(xs[0], us, target)
+        viol, where, cost = self._check(plan, x_hat)
+        ok = viol <= self.settings.check_tol
+        lam = (res["lam_x"].copy(), res["lam_g"].copy()) if ok and condensed else None
+        attempt = (name, y_t, str(st.get("return_status", "")), bool(ok), float(viol) if where else 0.0)
+        return _Solve(plan if ok else None, cost, it, bool(st.get("success", False)), attempt, lam)
 
     def control(self, x_hat) -> NmpcResult:
         """One step of the tube NMPC at x_hat(k) (normalised); see the module docstring."""
         if self._closed:
             raise ControllerClosed("tube NMPC: control() after close()")
         t0 = time.perf_counter()
-        d = self.data
+        d, s = self.data, self.settings
         x_hat = np.asarray(x_hat, float).reshape(-1)
-        target = self.target
-        if target is None or not np.all(np.isfinite(x_hat)):
-            why = "no admissible setpoint" if target is None else "non-finite state estimate"
-            u = np.clip(np.zeros(d.model.m) if target is None else target.u_bar, d.u_min, d.u_max)
-            return NmpcResult(u, u.copy(), x_hat.copy(), NO_SETPOINT if target is None else INFEASIBLE, "",
+        request = self.target
+        if request is None or not np.all(np.isfinite(x_hat)):
+            why = "no admissible setpoint" if request is None else "non-finite state estimate"
+            u = np.clip(np.zeros(d.model.m) if request is None else request.u_bar, d.u_min, d.u_max)
+            return NmpcResult(u, u.copy(), x_hat.copy(), NO_SETPOINT if request is None else INFEASIBLE, "",
                               time.perf_counter() - t0, 0, math.nan, (), False, self.plan, why)
-        guess = self.shifted(self.plan, target) if self.plan is not None else self.cold_plan(x_hat, target)
-        plan, solver, idx, attempts, iters, cost = self._solve(x_hat, target, guess)
-        status, message = (OPTIMAL if idx == 0 else OPTIMAL_SECOND), ""
-        if plan is None and self.plan is not None and self.plan.target is not target:
-            old = self.plan.target
-            plan, solver, idx, more, it2, cost = self._solve(x_hat, old, self.shifted(self.plan))
-            attempts += more
-            iters += it2
-            if plan is not None:
-                status, message = SETPOINT_PENDING, "new setpoint not reachable yet; tracking the previous one"
-                self.pending_steps += 1
-        if plan is not None:
-            self.second_solver_steps += int(idx > 0 and status != SETPOINT_PENDING)
-            self.plan = plan
-            u_nom, x_nom = plan.us[0], plan.xs[0]
-        elif self.plan is not None:
-            status, message = FALLBACK, "no solver accepted; shifted plan completed by the auxiliary law"
-            self.plan = self.shifted(self.plan)
-            self.failures += 1
-            u_nom, x_nom = self.plan.us[0], self.plan.xs[0]
-            if not in_ellipsoid(x_hat - x_nom, d.P_c, d.gamma_c):
-                message += "; x_hat outside the tube of the fallback plan"
+        attempts, iters, solver, message = [], 0, "", ""
+        new, status, cost = None, "", math.nan
+        cand = self.shifted(self.plan) if self.plan is not None else self.cold_plan(x_hat, request)
+        c_viol, c_where, _ = self._check(cand, x_hat)
+        certified = c_viol <= s.check_tol
+        if certified:
+            t_c = self._govern(cand, request) if s.governor else cand.target
+            cand = Plan(cand.xs, cand.us, t_c)
+            c_cost = self._check(cand, x_hat)[2]
+            main = s.solvers[0]
+            governed = s.governor and t_c is not request
+            if governed:
+                t_a = self._ambitious(t_c, request)
+                r = self._solve(main, x_hat, Plan(cand.xs, cand.us, t_a))
+                attempts.append(r.attempt)
+                iters += r.iterations
+                d_a = abs(float(t_a.y_bar[0]) - float(t_c.y_bar[0]))
+                if r.plan is not None:
+                    self._step_len = 2.0 * d_a
+                    new, cost, solver, self._lam = r.plan, r.cost, main, r.lam
+                    status = OPTIMAL if r.converged else SUBOPTIMAL
+                else:
+                    self._step_len = 0.5 * min(self._step_len, d_a)
+            if new is None and (not governed or s.governor_lookahead):
+                # governed: the FHOCP for T_c with its cost centred at the request (pushes toward
+                # it; no cost comparison, the target moves); otherwise the plain SMR solve
+                r = self._solve(main, x_hat, cand, cost_target=request if governed else None)
+                attempts.append(r.attempt)
+                iters += r.iterations
+                if r.plan is not None and (governed or r.cost <= c_cost):
+                    new, cost, solver, self._lam = r.plan, r.cost, main, r.lam
+                    status = OPTIMAL if r.converged else SUBOPTIMAL
+            if new is None:
+                new, cost, status = cand, c_cost, CANDIDATE
         else:
-            status, message = INFEASIBLE, "FHOCP infeasible and no previous plan: static law clipped to U"
+            target = cand.target
+            for i, name in enumerate(s.solvers):
+                r = self._solve(name, x_hat, cand, cold=(i > 0 or self.plan is None))
+                attempts.append(r.attempt)
+                iters += r.iterations
+                if r.plan is not None:
+                    new, cost, solver, self._lam = r.plan, r.cost, name, r.lam
+                    status = OPTIMAL if r.converged else SUBOPTIMAL
+                    break
+            if new is None and self.plan is not None:
+                new, status = cand, FALLBACK
+                message = f"no certified plan (candidate violates {c_where} by {c_viol:.2e}): shifted plan applied"
+            elif new is None:
+                status = INFEASIBLE
+                message = "FHOCP infeasible and no previous plan: static law clipped to U"
+            del target
+        if status == INFEASIBLE:
             self.infeasible_steps += 1
-            u_nom, x_nom = target.u_bar.copy(), target.x_bar.copy()
+            self.plan = None
+            u_nom, x_nom = request.u_bar.copy(), request.x_bar.copy()
+        else:
+            self.plan = new
+            self.failures += int(status == FALLBACK)
+            self.candidate_steps += int(status == CANDIDATE)
+            self.suboptimal_steps += int(status == SUBOPTIMAL)
+            self.governed_steps += int(new.target is not request)
+            u_nom, x_nom = new.us[0], new.xs[0]
+            if status == FALLBACK and not in_ellipsoid(x_hat - x_nom, d.P_c, d.gamma_c):
+                message += "; x_hat outside the tube of the fallback plan"
         u = u_nom + d.K @ (x_hat - x_nom)
         uc = np.clip(u, d.u_min, d.u_max)
         clipped = bool(np.max(np.abs(uc - u)) > 1e-9)
-        if status == FALLBACK or status == INFEASIBLE:
+        if status in (FALLBACK, INFEASIBLE):
             log.debug("nmpc step: %s (%s)", status, attempts)
-        return NmpcResult(uc, u_nom.copy(), x_nom.copy(), status, solver, time.perf_counter() - t0, iters, cost,
-                          tuple(attempts), clipped, self.plan, message)
+        return NmpcResult(uc, np.array(u_nom, float), np.array(x_nom, float), status, solver,
+                          time.perf_counter() - t0, iters, cost, tuple(attempts), clipped, self.plan, message)
 
-    @property
-    def watchdog_kills(self) -> int:
-        return sum(s.kills for s in self._solvers.values() if isinstance(s, WatchdogSolver))
+    def feasible_at(self, x_hat, target: Target) -> bool:
+        """Is opt:NMPC for ``target`` feasible at x_hat? (IPOPT from a cold start, cold_max_iter;
+        the region-of-attraction test of the FHOCP itself, without the governor). Does not change
+        the controller's state."""
+        x_hat = np.asarray(x_hat, float).reshape(-1)
+        return self._solve("ipopt", x_hat, self.cold_plan(x_hat, target), cold=True).plan is not None
 
     # state ------------------------------------------------------------------------------------
-    _COUNTERS = ("failures", "infeasible_steps", "second_solver_steps", "pending_steps")
+    _COUNTERS = ("failures", "infeasible_steps", "candidate_steps", "suboptimal_steps", "governed_steps")
 
     def get_state(self) -> dict:
         """JSON-safe snapshot of everything a continued run depends on (not the solvers)."""
         t, pl = self.target, self.plan
         plan = None if pl is None else {"xs": encode_array(pl.xs), "us": encode_array(pl.us),
                                         "target": pl.target.to_state()}
-        return {"target": None if t is None else t.to_state(), "plan": plan,
+        lam = None if self._lam is None else [encode_array(self._lam[0]), encode_array(self._lam[1])]
+        return {"target": None if t is None else t.to_state(), "plan": plan, "lam": lam,
+                "step_len": encode_float(self._step_len),
                 "setpoint_status": self.setpoint_status, "setpoint_message": self.setpoint_message,
                 "counters": {k: int(getattr(self, k)) for k in self._COUNTERS}}
 
     def set_state(self, d: dict) -> None:
         """Restore :meth:`get_state` (InputError on a malformed snapshot; nothing changes then)."""
-        require(d, ("target", "plan", "setpoint_status", "setpoint_message", "counters"), "nmpc")
-        data, N = self.data, self.settings.horizon
-        target = None if d["target"] is None else Target.from_state(d["target"], data, "nmpc.target")
+        require(d, ("target", "plan", "lam", "step_len", "setpoint_status", "setpoint_message", "counters"), "nmpc")
+        data, fh = self.data, self.fhocp
+        target = None if d["target"] is None else self._restore_target(d["target"], "nmpc.target")
         plan = None
         if d["plan"] is not None:
             pd = require(d["plan"], ("xs", "us", "target"), "nmpc.plan")
-            pt = Target.from_state(pd["target"], data, "nmpc.plan.target")
-            if target is not None and pd["target"] == d["target"]:
-                pt = target   # the plan ends in the tracked target (same object, as before the snapshot)
-            plan = Plan(decode_array(pd["xs"], (N + 1, data.model.n), "nmpc.plan.xs"),
-                        decode_array(pd["us"], (N, data.model.m), "nmpc.plan.us"), pt)
+            pt = target if (target is not None and pd["target"] == d["target"]) else \
+                self._restore_target(pd["target"], "nmpc.plan.target")
+            plan = Plan(decode_array(pd["xs"], (fh.N + 1, data.model.n), "nmpc.plan.xs"),
+                        decode_array(pd["us"], (fh.N, data.model.m), "nmpc.plan.us"), pt)
+        lam = None
+        if d["lam"] is not None:
+            if not (isinstance(d["lam"], list) and len(d["lam"]) == 2):
+                raise InputError("nmpc.lam: expected [lam_x, lam_g]")
+            sqp = self._solvers.get("sqp")
+            if sqp is None:
+                raise InputError("nmpc.lam: this controller has no SQP solver")
+            lam = (decode_array(d["lam"][0], sqp.inputs["lam_x0"].shape, "nmpc.lam"),
+                   decode_array(d["lam"][1], sqp.inputs["lam_g0"].shape, "nmpc.lam"))
+        step_len = decode_float(d["step_len"], "nmpc.step_len")
         counters = require(d["counters"], self._COUNTERS, "nmpc.counters")
-        self.target, self.plan = target, plan
+        self.target, self.plan, self._lam, self._step_len = target, plan, lam, step_len
         self.setpoint_status, self.setpoint_message = str(d["setpoint_status"]), str(d["setpoint_message"])
         for k in self._COUNTERS:
             setattr(self, k, int(counters[k]))
+
+    def _restore_target(self, d: dict, key: str) -> Target:
+        """A snapshot's target; the resolver's own object when it is the same setpoint, so that
+        identity comparisons (target is request) behave as before the snapshot."""
+        t = Target.from_state(d, self.data, key)
+        chk = self.resolver.check(t.y_bar)
+        if chk.target is not None and chk.target.to_state() == d:
+            return chk.target
+        tb = self.resolver.table
+        hit = np.flatnonzero(tb.y == t.y_bar[0])
+        if hit.size and tb.target(int(hit[0])).to_state() == d:
+            return tb.target(int(hit[0]))
+        return t
 
     # life cycle -------------------------------------------------------------------------------
     @property
@@ -348,20 +556,17 @@ class TubeNmpc:
         return self._closed
 
     def close(self) -> None:
-        """Release the solvers, worker processes and CasADi Functions (idempotent). A CasADi
+        """Release the solvers and every CasADi object of the FHOCP (idempotent). A CasADi
         Function still alive when an embedding host finalises its interpreter can crash the
         host, so an FMU calls this at terminate. Afterwards :meth:`control` raises
         :class:`ControllerClosed`."""
-        for s in getattr(self, "_solvers", {}).values():
-            if isinstance(s, WatchdogSolver):
-                s.close()
+        for b in list(self._solvers.values()) + [self._cold]:
+            if b is not None:
+                b.release()
         self._solvers = {}
+        self._cold = None
+        if self.fhocp is not None:
+            self.fhocp.release()
         self.fhocp = None
         self._closed = True
-
-    def feasible_at(self, x_hat, target: Target) -> bool:
-        """Is the FHOCP feasible (some solver accepted) at x_hat for target? (cold start; for
-        region-of-attraction scans). Does not change the controller's state."""
-        x_hat = np.asarray(x_hat, float).reshape(-1)
-        plan, *_ = self._solve(x_hat, target, self.cold_plan(x_hat, target))
-        return plan is not None
+        gc.collect()

@@ -2,8 +2,8 @@
 (ass:output_reference_constr), gamma_f (Step 3f closed form) and the static-law certificate.
 
 For an output setpoint y_bar (normalised) :class:`SetpointResolver` finds (x_bar, u_bar)
-with x_bar = f(x_bar, u_bar), C x_bar = y_bar, u_bar in U~ (fmu_controller.rnn.equilibrium,
-SISO), then checks ass:output_reference_constr:
+with x_bar = f(x_bar, u_bar), C x_bar = y_bar, u_bar in U~ (SISO), then checks
+ass:output_reference_constr:
 
     y_bar in int(Y~),   u_bar in int(U~),   v_s = At x_bar + Bt u_bar in V_c(H_c) cap V_o(H_o),
 
@@ -11,8 +11,18 @@ and computes gamma_f(x_bar, u_bar) (fmu_controller.runtime.terminal). The setpoi
 admissible iff all hold and gamma_f > 0 (a non-empty terminal set; this makes the
 inequalities strict wherever a constraint row is bounded). The static law is certified at
 y_bar iff y_bar lies in ``data.static_y_certified``. Nothing here raises for a bad setpoint:
-:class:`SetpointCheck` carries the verdict and the reason. Results are cached per setpoint
-(the equilibrium search sweeps the static map, about 0.1-0.3 s for n = 8).
+:class:`SetpointCheck` carries the verdict and the reason.
+
+Equilibria come from a table computed once per design (:class:`EquilibriumTable`): the
+equilibria x_bar(u) on a uniform grid of the tightened input interval, found by Newton's
+method continued from grid point to grid point (the first one after settling the model), so
+the whole table costs a few hundred small Newton solves. A setpoint is bracketed on the
+table's static map u -> y (first crossing, as a sweep of the static map would find it) and
+polished by Newton on the n + 1 equations x = f(x, u), C x = y_bar from the linear
+interpolation of its bracket: a few milliseconds per new setpoint, deterministic. The table
+points themselves are exact equilibria with their gamma_f, which the reference governor of
+fmu_controller.runtime.nmpc uses as candidate intermediate targets. Checks are cached per
+setpoint.
 """
 from __future__ import annotations
 
@@ -21,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fmu_controller.errors import InputError
-from fmu_controller.rnn.equilibrium import equilibrium_for_output
+from fmu_controller.rnn.equilibrium import equilibrium_for_input
 from fmu_controller.runtime.data import ControllerData
 from fmu_controller.runtime.state import decode_array, decode_float, encode_array, encode_float, require
 from fmu_controller.runtime.terminal import gamma_f as terminal_gamma
@@ -69,13 +79,104 @@ class SetpointCheck:
     target: Target | None       # the triple when an equilibrium was found (even if inadmissible)
 
 
+class EquilibriumTable:
+    """Equilibria on a uniform grid of the tightened input interval (module docstring)."""
+
+    def __init__(self, data: ControllerData, points: int = 301) -> None:
+        mdl = data.model
+        if mdl.m != 1 or mdl.p != 1:
+            raise InputError("setpoints: only square SISO models (m = p = 1) are supported")
+        self.data = data
+        self.u = np.linspace(float(data.u_min_t[0]), float(data.u_max_t[0]), int(points))
+        X = np.full((self.u.size, mdl.n), np.nan)
+        x = None
+        for i, u in enumerate(self.u):
+            try:
+                eq = equilibrium_for_input(mdl, [u], x, settle=400 if x is None else 0)
+            except InputError:
+                x = None
+                continue
+            X[i], x = eq.x, eq.x
+        self.x = X
+        self.y = X @ mdl.C[0]
+        self.v = X @ mdl.At.T + self.u[:, None] @ mdl.Bt.T
+        tg = [terminal_gamma(data, X[i], self.u[i:i + 1]) if np.all(np.isfinite(X[i])) else None
+              for i in range(self.u.size)]
+        self.gamma_f = np.array([t.gamma_f if t is not None and t.ok else 0.0 for t in tg])
+        self._binding = [t.binding if t is not None else "none" for t in tg]
+        inside = (self.y > data.y_min_t[0]) & (self.y < data.y_max_t[0]) & \
+            (self.u > data.u_min_t[0]) & (self.u < data.u_max_t[0]) & \
+            np.all(np.abs(self.v) <= data.v_bar_nominal, axis=1)
+        #: table points that are admissible setpoints
+        self.admissible = np.isfinite(self.y) & inside & (self.gamma_f > GAMMA_F_MIN)
+        self._targets: dict[int, Target] = {}
+
+    def target(self, i: int) -> Target:
+        """The table point i as a Target (it is an exact equilibrium)."""
+        if i not in self._targets:
+            d = self.data
+            y = float(self.y[i])
+            st = bool(d.static_y_certified and d.static_y_certified[0] <= y <= d.static_y_certified[1])
+            self._targets[i] = Target(y_bar=np.array([y]), x_bar=self.x[i].copy(), u_bar=self.u[i:i + 1].copy(),
+                                      v_s=self.v[i].copy(), gamma_f=float(self.gamma_f[i]),
+                                      binding=self._binding[i], static_certified=st)
+        return self._targets[i]
+
+    def equilibrium(self, y_bar: float):
+        """(x_bar, u_bar) with C x_bar = y_bar and u_bar in the table's input interval, or a
+        reason string when there is none."""
+        y = self.y
+        for i in range(y.size - 1):
+            a, b = y[i], y[i + 1]
+            if np.isfinite(a) and np.isfinite(b) and (a - y_bar) * (b - y_bar) <= 0:
+                t = 0.5 if a == b else (y_bar - a) / (b - a)
+                z = np.concatenate([self.x[i] + t * (self.x[i + 1] - self.x[i]),
+                                    [self.u[i] + t * (self.u[i + 1] - self.u[i])]])
+                z = _newton_output(self.data.model, z, y_bar)
+                if z is not None and self.u[0] - 1e-9 <= z[-1] <= self.u[-1] + 1e-9:
+                    return z[:-1], z[-1:]
+        fin = y[np.isfinite(y)]
+        span = f"[{fin.min():.4g}, {fin.max():.4g}]" if fin.size else "(none found)"
+        return None, (f"no equilibrium with output {y_bar:.6g} (normalised) for inputs in "
+                      f"[{self.u[0]:.4g}, {self.u[-1]:.4g}]; the static map spans {span}")
+
+
+def _newton_output(model, z: np.ndarray, y_bar: float, tol: float = 1e-13) -> np.ndarray | None:
+    """Newton on x = f(x, u), C x = y_bar from z = (x, u); None if it does not converge."""
+    n = model.n
+    eye = np.eye(n)
+
+    def residual(z):
+        return np.concatenate([model.step(z[:n], z[n:]) - z[:n], model.C @ z[:n] - y_bar])
+    r = residual(z)
+    for _ in range(40):
+        if float(np.max(np.abs(r))) < tol:
+            break
+        Jx, Ju = model.jacobians(z[:n], z[n:])
+        J = np.block([[Jx - eye, Ju], [model.C, np.zeros((model.p, model.m))]])
+        try:
+            z = z - np.linalg.solve(J, r)
+        except np.linalg.LinAlgError:
+            return None
+        r = residual(z)
+    return z if float(np.max(np.abs(r))) < 1e-10 else None
+
+
 class SetpointResolver:
     """Resolve and cache setpoints for one ControllerData (see module docstring)."""
 
-    def __init__(self, data: ControllerData, grid_points: int = 91) -> None:
+    def __init__(self, data: ControllerData, grid_points: int = 301) -> None:
         self.data = data
         self.grid_points = int(grid_points)
+        self._table: EquilibriumTable | None = None
         self._cache: dict[tuple, SetpointCheck] = {}
+
+    @property
+    def table(self) -> EquilibriumTable:
+        """The equilibrium table (built on first use, then kept)."""
+        if self._table is None:
+            self._table = EquilibriumTable(self.data, self.grid_points)
+        return self._table
 
     def check(self, y_bar) -> SetpointCheck:
         y = np.asarray(y_bar, float).reshape(-1)
@@ -99,19 +200,28 @@ class SetpointResolver:
             return SetpointCheck(False, f"y_bar = {y.tolist()} not inside the tightened output set "
                                         f"[{d.y_min_t.tolist()}, {d.y_max_t.tolist()}]", None)
         try:
-            eq = equilibrium_for_output(d.model, y, float(d.u_min_t[0]), float(d.u_max_t[0]), self.grid_points)
-        except InputError as exc:  # NoEquilibriumError, or a non-SISO model
-            return SetpointCheck(False, f"no equilibrium with u_bar in the tightened input set: {exc}", None)
+            x, u = self.table.equilibrium(float(y[0]))
+        except InputError as exc:  # a non-SISO model
+            return SetpointCheck(False, str(exc), None)
+        if x is None:
+            return SetpointCheck(False, f"no equilibrium with u_bar in the tightened input set: {u}", None)
+        return self.check_equilibrium(x, u, y)
+
+    def check_equilibrium(self, x: np.ndarray, u: np.ndarray, y: np.ndarray | None = None) -> SetpointCheck:
+        """ass:output_reference_constr and gamma_f at a known equilibrium (x, u)."""
+        d, mdl = self.data, self.data.model
+        y = mdl.C @ x if y is None else np.asarray(y, float).reshape(-1)
+        v = mdl.At @ x + mdl.Bt @ u
         static_ok = bool(d.static_y_certified and d.static_y_certified[0] <= y[0] <= d.static_y_certified[1])
-        tg = terminal_gamma(d, eq.x, eq.u)
-        target = Target(y_bar=y.copy(), x_bar=eq.x.copy(), u_bar=eq.u.copy(), v_s=eq.v.copy(),
-                        gamma_f=tg.gamma_f, binding=tg.binding, static_certified=static_ok)
-        if np.any(eq.u <= d.u_min_t) or np.any(eq.u >= d.u_max_t):
-            return SetpointCheck(False, f"u_bar = {eq.u.tolist()} not inside the tightened input set", target)
-        bad = np.flatnonzero(np.abs(eq.v) > d.v_bar_nominal)
+        tg = terminal_gamma(d, x, u)
+        target = Target(y_bar=y.copy(), x_bar=np.asarray(x, float).copy(), u_bar=np.asarray(u, float).copy(),
+                        v_s=v, gamma_f=tg.gamma_f, binding=tg.binding, static_certified=static_ok)
+        if np.any(u <= d.u_min_t) or np.any(u >= d.u_max_t):
+            return SetpointCheck(False, f"u_bar = {np.asarray(u).tolist()} not inside the tightened input set", target)
+        bad = np.flatnonzero(np.abs(v) > d.v_bar_nominal)
         if bad.size:
             i = int(bad[0])
-            return SetpointCheck(False, f"neuron {i}: |v_s| = {abs(eq.v[i]):.4g} outside V_c cap V_o "
+            return SetpointCheck(False, f"neuron {i}: |v_s| = {abs(v[i]):.4g} outside V_c cap V_o "
                                         f"(bound {d.v_bar_nominal[i]:.4g})", target)
         if not (tg.ok and tg.gamma_f > GAMMA_F_MIN):
             return SetpointCheck(False, f"empty terminal set (gamma_f = {tg.gamma_f:.3g}, row {tg.binding})", target)

@@ -32,6 +32,12 @@ class StaticResult:
     clipped: bool
 
 
+def tracking_law(data: ControllerData, target: Target, x: np.ndarray) -> np.ndarray:
+    """u_bar + K (x - x_bar): eq:control_law_tracking on x_hat, and the auxiliary law
+    eq:control_law_aux on nominal states (one formula)."""
+    return target.u_bar + data.K @ (np.asarray(x, float) - target.x_bar)
+
+
 class StaticLaw:
     def __init__(self, data: ControllerData, resolver: SetpointResolver | None = None) -> None:
         self.data = data
@@ -58,13 +64,8 @@ class StaticLaw:
         if t is None:
             return None
         x_hat = np.asarray(x_hat, float).reshape(-1)
-        u = t.u_bar + self.data.K @ (x_hat - t.x_bar)
+        u = tracking_law(self.data, t, x_hat)
         uc = np.clip(u, self.data.u_min, self.data.u_max)
         return StaticResult(u=uc, u_unclipped=u, certified=t.static_certified,
                             in_region=in_ellipsoid(x_hat - t.x_bar, self.data.P_c, self.data.gamma_c),
                             clipped=bool(np.max(np.abs(uc - u)) > CLIP_TOL))
-
-    @staticmethod
-    def aux_law(data: ControllerData, target: Target, x_nominal: np.ndarray) -> np.ndarray:
-        """eq:control_law_aux: u~ = u_bar + K (x~ - x_bar) (same formula on nominal states)."""
-        return target.u_bar + data.K @ (np.asarray(x_nominal, float) - target.x_bar)

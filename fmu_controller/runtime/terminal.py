@@ -59,13 +59,19 @@ def terminal_rows(data: ControllerData, x_bar: np.ndarray, u_bar: np.ndarray) ->
     return rows
 
 
-def gamma_f(data: ControllerData, x_bar: np.ndarray, u_bar: np.ndarray) -> TerminalGamma:
-    """gamma_f(x_bar, u_bar) in closed form (module docstring)."""
+def closed_form_gamma(rows, P_f: np.ndarray) -> TerminalGamma:
+    """min over rows (name, g, b) of b^2 / (g P_f^-1 g'), all b > 0 required (module docstring)."""
     best, binding = math.inf, "none"
-    for name, g, b in terminal_rows(data, x_bar, u_bar):
+    for name, g, b in rows:
         if not b > 0:
             return TerminalGamma(0.0, name, False)
-        den = float(g @ np.linalg.solve(data.P_f, g))
+        g = np.asarray(g, float)
+        den = float(g @ np.linalg.solve(P_f, g))
         if den > 0 and b * b / den < best:
             best, binding = b * b / den, name
     return TerminalGamma(best, binding, True)
+
+
+def gamma_f(data: ControllerData, x_bar: np.ndarray, u_bar: np.ndarray) -> TerminalGamma:
+    """gamma_f(x_bar, u_bar) in closed form (module docstring)."""
+    return closed_form_gamma(terminal_rows(data, x_bar, u_bar), data.P_f)

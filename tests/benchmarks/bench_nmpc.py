@@ -1,5 +1,5 @@
 """NMPC benchmark: ours (SX nlpsol, FATROP then IPOPT) vs plain Opti + IPOPT (opti.solve() each
-step) on the same FHOCP instances in one closed-loop run (fmu_controller.runtime.bench).
+step) on the same FHOCP instances in one closed-loop run (fmu_controller.analysis.nmpc_bench).
 
 Data, first available: the design artefact's ``controller_data`` (fmu_controller/artefacts/
 ph_design.json, certified), else a hand-made UNCERTIFIED ControllerData on the identified model
@@ -23,7 +23,7 @@ log = logging.getLogger("bench_nmpc")
 
 def load_data(kind: str):
     from fmu_controller.runtime.data import ControllerData
-    from fmu_controller.runtime.synthetic import handmade_controller_data, synthetic_case
+    from fmu_controller.analysis.synthetic import handmade_controller_data, synthetic_case
     if kind in ("auto", "design") and (ARTEFACTS / "ph_design.json").exists():
         doc = json.loads((ARTEFACTS / "ph_design.json").read_text())
         return "design artefact ph_design.json", ControllerData.from_dict(doc["controller_data"])
@@ -47,7 +47,7 @@ def main() -> int:
     ap.add_argument("--out", default="nmpc_bench.json")
     a = ap.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    from fmu_controller.runtime.bench import BenchSettings, run_nmpc_benchmark
+    from fmu_controller.analysis.nmpc_bench import BenchSettings, run_nmpc_benchmark
     label, data = load_data(a.data)
     settings = BenchSettings(horizons=tuple(int(h) for h in a.horizons.split(",")), steps=a.steps, seed=a.seed,
                              switch_every=a.switch_every)

@@ -1,13 +1,13 @@
-"""Closed-loop verification (issue 5): the RNN as plant (the design's D_w, Dt), w and eta
-uniform at the design bounds, SEEDS random seeds x STEPS steps with setpoint changes inside the
-N = 10 region of attraction; counts constraint violations, tube-containment violations (u, y,
+"""Closed-loop verification: the RNN as plant (the design's D_w, Dt), w and eta uniform at the
+design bounds, SEEDS random seeds x STEPS steps with setpoint changes across the whole
+admissible range (the reference governor handles those outside the FHOCP's region); counts constraint violations, tube-containment violations (u, y,
 x_hat - x~ in E(P_c/gamma_c), e = x - x_hat in E(P_o/gamma_o)) and FHOCP-infeasible steps after
 a feasible start (fmu_controller.analysis.closed_loop_check, which reuses the runtime's
-closed loop fmu_controller.runtime.bench.closed_loop). Prints the figures; exit 1 on any
+closed loop fmu_controller.analysis.nmpc_bench.closed_loop). Prints the figures; exit 1 on any
 violation.
 
     python tests/benchmarks/verify_closed_loop.py [--seeds 100] [--steps 100]
-        [--switch-every 25] [--grid 20] [--design F] [--out verify.json]
+        [--switch-every 25] [--design F] [--out verify.json]
 """
 from __future__ import annotations
 
@@ -23,32 +23,24 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=100)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--switch-every", type=int, default=25)
-    ap.add_argument("--grid", type=int, default=20, help="grid of the N = 10 region used for the setpoint changes")
-    ap.add_argument("--workers", type=int, default=0, help="processes for the region (0: cpu count)")
     ap.add_argument("--design")
     ap.add_argument("--out")
     a = ap.parse_args()
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     from fmu_controller.analysis.closed_loop_check import VIOLATION_KEYS, VerifySettings, verify_closed_loop
     from fmu_controller.runtime.design_data import load_design_for_runtime
-    from fmu_controller.analysis.roa import RoaSettings, run_roa
     from fmu_controller.cli.progress import Progress
 
     design = load_design_for_runtime(a.design)
-    t0 = time.perf_counter()
-    roa = run_roa(design.data, RoaSettings(grid=a.grid, horizons=(10,), workers=a.workers), Progress("N = 10 region"))
-    print(f"N = 10 region: {a.grid} x {a.grid} grid, feasible fraction {roa.fractions['nmpc_N10']:.3f} "
-          f"({time.perf_counter() - t0:.1f} s)")
     t1 = time.perf_counter()
-    res = verify_closed_loop(design.data, roa, VerifySettings(seeds=a.seeds, steps=a.steps,
-                                                              switch_every=a.switch_every),
+    res = verify_closed_loop(design.data, VerifySettings(seeds=a.seeds, steps=a.steps, switch_every=a.switch_every),
                              Progress("closed loops"))
     tot = res.totals
     print(f"design {design.sha256[:12]}: {a.seeds} seeds x {a.steps} steps = {tot['steps']} steps, setpoint change "
-          f"every {a.switch_every} steps inside the N = 10 region ({time.perf_counter() - t1:.1f} s)")
+          f"every {a.switch_every} steps across the admissible range ({time.perf_counter() - t1:.1f} s)")
     for k in VIOLATION_KEYS:
         print(f"  {k:22s} {tot[k]}")
-    print(f"  {'(pending steps)':22s} {tot['pending_steps']}   (second solver used: {tot['second_solver_steps']})")
+    print(f"  {'(governed steps)':22s} {tot['governed_steps']}   (certified candidate applied: {tot['candidate_steps']})")
     worst = max(res.per_seed, key=lambda r: r["max_ms"])
     print(f"  step time: worst max {worst['max_ms']:.1f} ms (seed {worst['seed']}), median of medians "
           f"{sorted(r['median_ms'] for r in res.per_seed)[len(res.per_seed) // 2]:.2f} ms")

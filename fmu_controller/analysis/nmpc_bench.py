@@ -1,5 +1,6 @@
-"""Closed-loop NMPC benchmark: ours (TubeNmpc: SX nlpsol, FATROP then IPOPT) against the plain
-Opti + IPOPT baseline (fmu_controller.runtime.baseline) on the SAME FHOCP instances.
+"""Closed-loop NMPC benchmark: ours (TubeNmpc: governor, SQP with an iteration budget, certified
+candidate) against the plain
+Opti + IPOPT baseline (fmu_controller.analysis.baseline) on the SAME FHOCP instances.
 
 For each horizon N: the RNN model is the plant, x+ = f(x, u, w), y = C x + eta, with w and eta
 uniform in E(Q_w0), E(Q_eta0) scaled by ``disturbance_scale`` (1 = the design bounds); the
@@ -9,12 +10,14 @@ baseline solves the identical problem (same x_hat, target, initial guess = the s
 in shadow mode, so both timings come from the same run and the same problems. Reported per N
 (JSON-serialisable, keys used by ``rnnmpc bench``):
 
-    nmpc.N<N>.ours.{median_ms, p95_ms, max_ms, mean_ms, failures, second_solver_steps,
-                    pending_steps, infeasible_steps, steps}
+    nmpc.N<N>.ours.{median_ms, p95_ms, max_ms, mean_ms, failures, candidate_steps,
+                    suboptimal_steps, governed_steps, infeasible_steps, steps}
     nmpc.N<N>.baseline.{median_ms, p95_ms, max_ms, mean_ms, failures, steps}
     nmpc.N<N>.ratio_median (baseline / ours), ratio_p95
     nmpc.N<N>.checks.{constraint_violations, tube_u, tube_xhat, tube_y, observer_set}
-    nmpc.N<N>.max_cost_abs_diff (|J_baseline - J_ours|, steps where both were accepted)
+    nmpc.N<N>.max_cost_below_ours: the largest J_baseline - J_ours over the steps where both
+        converged on the same target (ours solves a restriction of the same FHOCP, so this is
+        at most the solvers' tolerance)
 
 ``failures`` counts steps without an accepted plan (fallback or infeasible). Our time is the
 whole FHOCP part of a step (warm start, every solver try, numpy acceptance check); the
@@ -32,8 +35,8 @@ import numpy as np
 
 from fmu_controller.errors import InputError
 from fmu_controller.runtime import status as S
-from fmu_controller.runtime.baseline import OptiBaseline
-from fmu_controller.runtime.data import ControllerData, in_ellipsoid
+from fmu_controller.analysis.baseline import OptiBaseline
+from fmu_controller.runtime.data import ControllerData, in_ellipsoid, sample_ellipsoid
 from fmu_controller.runtime.nmpc import NmpcSettings, TubeNmpc
 from fmu_controller.runtime.observer import Observer
 from fmu_controller.runtime.setpoint import SetpointResolver
@@ -50,7 +53,7 @@ class BenchSettings:
     switch_every: int = 50
     baseline: bool = True
     disturbance_scale: float = 1.0
-    solvers: tuple = ("fatrop", "ipopt")
+    solvers: tuple = ("sqp", "ipopt")
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "horizons", tuple(int(h) for h in self.horizons))
@@ -69,18 +72,6 @@ class BenchSettings:
         if unknown:
             raise InputError(f"bench: unknown key(s) {sorted(unknown)}")
         return BenchSettings(**d)
-
-
-def sample_ellipsoid(rng: np.random.Generator, Q: np.ndarray, scale: float = 1.0) -> np.ndarray:
-    """Uniform sample of E(Q / scale^2) = {z : z' Q z <= scale^2} (uniform on [-b, b] if 1-D)."""
-    k = Q.shape[0]
-    if k == 0:
-        return np.zeros(0)
-    g = rng.normal(size=k)
-    r = rng.uniform() ** (1.0 / k)
-    z = g / np.linalg.norm(g) * r * scale
-    w, V = np.linalg.eigh(Q)
-    return V @ (z / np.sqrt(w))
 
 
 def default_setpoints(data: ControllerData, resolver: SetpointResolver) -> tuple:
@@ -120,20 +111,20 @@ def closed_loop(data: ControllerData, N: int, settings: BenchSettings, setpoints
     sc = settings.disturbance_scale
     for k in range(settings.steps):
         nmpc.set_setpoint([setpoints[(k // settings.switch_every) % len(setpoints)]])
-        target, x_hat, prev = nmpc.target, obs.x_hat.copy(), nmpc.plan
+        x_hat, prev = obs.x_hat.copy(), nmpc.plan
         r = nmpc.control(x_hat)
         ours_ms.append(1e3 * r.solve_time_s)
         statuses[r.status] = statuses.get(r.status, 0) + 1
         if base is not None:
-            # the baseline solves the problem whose plan we applied (the previous target when pending)
-            if r.status == S.SETPOINT_PENDING:
-                target = prev.target
-            guess = nmpc.shifted(prev, target) if prev is not None else nmpc.cold_plan(x_hat, target)
+            # the baseline solves the problem whose plan we applied (the tracked target), same guess
+            target = nmpc.plan.target if nmpc.plan is not None else nmpc.target
+            guess = nmpc.shifted(prev) if prev is not None else nmpc.cold_plan(x_hat, target)
             b = base.solve(x_hat, target, guess.xs, guess.us)
             base_ms.append(1e3 * b.seconds)
             base_fail += int(not b.success)
-            if b.success and r.status in (S.OPTIMAL, S.OPTIMAL_SECOND):
-                cost_diff = max(cost_diff, abs(b.cost - r.cost))
+            if b.success and r.status == S.OPTIMAL and r.plan is not None and r.plan.target is target:
+                # ours solves a restriction (x~0 on a segment), so its optimum is never below
+                cost_diff = max(cost_diff, b.cost - r.cost)
         # plant, measurement, checks
         w = sample_ellipsoid(rng, data.Q_w0, sc)
         eta = sample_ellipsoid(rng, data.Q_eta0, sc)
@@ -142,7 +133,7 @@ def closed_loop(data: ControllerData, N: int, settings: BenchSettings, setpoints
         checks["constraint_violations"] += int(np.any(u < data.u_min - 1e-9) or np.any(u > data.u_max + 1e-9)
                                                or np.any(y_true < data.y_min - 1e-9)
                                                or np.any(y_true > data.y_max + 1e-9))
-        if r.status in (S.OPTIMAL, S.OPTIMAL_SECOND, S.SETPOINT_PENDING, S.FALLBACK):
+        if r.status in S.CERTIFIED_STATUSES + (S.FALLBACK,):
             e_t = x_hat - r.x_nominal
             checks["tube_xhat"] += int(not in_ellipsoid(e_t, data.P_c, data.gamma_c, TUBE_TOL))
             checks["tube_u"] += int(np.any(np.abs(u - r.u_nominal) > data.u_tube_half * (1 + TUBE_TOL) + 1e-12))
@@ -154,15 +145,16 @@ def closed_loop(data: ControllerData, N: int, settings: BenchSettings, setpoints
         if progress is not None and (k + 1) % 25 == 0:
             progress(f"N={N}: {k + 1}/{settings.steps} steps")
     fails = statuses.get(S.FALLBACK, 0) + statuses.get(S.INFEASIBLE, 0)
-    ours = {**_stats(ours_ms), "failures": int(fails), "second_solver_steps": int(nmpc.second_solver_steps),
-            "pending_steps": int(nmpc.pending_steps), "infeasible_steps": int(nmpc.infeasible_steps),
+    ours = {**_stats(ours_ms), "failures": int(fails), "candidate_steps": int(nmpc.candidate_steps),
+            "suboptimal_steps": int(nmpc.suboptimal_steps), "governed_steps": int(nmpc.governed_steps),
+            "infeasible_steps": int(nmpc.infeasible_steps),
             "steps": int(settings.steps), "statuses": statuses, "build_s": float(nmpc.build_seconds)}
     out = {"ours": ours, "checks": checks}
     if base is not None:
         out["baseline"] = {**_stats(base_ms), "failures": int(base_fail), "steps": int(settings.steps)}
         out["ratio_median"] = float(out["baseline"]["median_ms"] / ours["median_ms"])
         out["ratio_p95"] = float(out["baseline"]["p95_ms"] / ours["p95_ms"])
-        out["max_cost_abs_diff"] = float(cost_diff)
+        out["max_cost_below_ours"] = float(cost_diff)
     return out
 
 
