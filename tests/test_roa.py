@@ -1,4 +1,4 @@
-"""rnnmpc roa (fmu_controller.analysis.roa): the per-cell tests of SPEC §4 on the shipped design,
+"""rnnmpc roa (fmu_controller.analysis.roa): the per-cell tests (static certificate and ellipsoid; FHOCP feasibility) on the shipped design,
 the ordering static <= N3 <= N10 (N10 > static) with per-cell inclusions, identical results for
 1 and 2 worker processes (and Dask when installed), the CLI files and exit codes, and that
 loading a design for the runtime does not import cvxpy. Coarse grids keep it fast."""

@@ -1,4 +1,4 @@
-"""Region of attraction in output terms (the paper's Section 6, Fig. 2; SPEC §4).
+"""Region of attraction in output terms (the paper's Section 6, Fig. 2).
 
 A G x G grid of physical outputs y_k = y_min + (k + 1/2) (y_max - y_min) / G (cell centres of
 the output constraint box Y) serves both as initial steady states y_bar0 (rows, index i) and
@@ -8,7 +8,8 @@ equilibrium x_bar0 of y_bar0 with x_hat(0) = x_bar0 (and e(0) = 0), and y_bar0 m
 an admissible setpoint (ass:output_reference_constr, the setpoint the loop was tracking).
 Otherwise the cell is infeasible for every law (reason ``initial_inadmissible``).
 
-Feasibility per cell (exactly SPEC §4):
+Feasibility per cell (static law: the certified ellipsoid and the static certificate; NMPC: the
+FHOCP feasible at x_hat = x_bar0):
 - static law (eq:control_law_tracking, th:closed_loop_K_as_gain): the static certificate holds
   at y_bar (y_bar in ``ControllerData.static_y_certified``, prop:dISS Steps 5-6, with an
   equilibrium u_bar in U~ as StaticLaw.set_setpoint requires) AND
@@ -34,7 +35,8 @@ Work: the parent resolves the G setpoints once (equilibria, gamma_f) and sends e
 controller data and its cells; each worker process builds its FHOCP solvers ONCE (cached per
 design and settings) and evaluates chunks of cells. Executors: in-process (workers = 1), local
 processes (concurrent.futures, spawn), or a Dask cluster (``scheduler`` address; dask imported
-lazily). Cells are strided over chunks for load balance and re-assembled by index, and every
+lazily; a worker process evaluates one chunk at a time, whatever its thread count, because
+CasADi solvers must not run in two threads of one process). Cells are strided over chunks for load balance and re-assembled by index, and every
 cell is a pure function of its inputs, so the results are identical for every executor.
 """
 from __future__ import annotations
@@ -44,6 +46,7 @@ import json
 import logging
 import math
 import os
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -171,6 +174,7 @@ class RoaResult:
 # ------------------------------------------------------------------------------------------------
 # worker side
 _STATE: dict = {}
+_SOLVE_LOCK = threading.Lock()
 
 
 def _worker_state(payload: dict) -> dict:
@@ -238,8 +242,11 @@ def evaluate_cell(state: dict, task: CellTask) -> dict:
 
 
 def evaluate_chunk(payload: dict, tasks: list) -> list:
-    st = _worker_state(payload)
-    return [evaluate_cell(st, t) for t in tasks]
+    # CasADi solvers are not safe in two threads of one process (a Dask worker with several
+    # threads segfaulted): one chunk at a time per process; processes still run in parallel
+    with _SOLVE_LOCK:
+        st = _worker_state(payload)
+        return [evaluate_cell(st, t) for t in tasks]
 
 
 # ------------------------------------------------------------------------------------------------

@@ -1,5 +1,5 @@
 """Numpy re-construction of every LMI in ORIGINAL coordinates, from the stored matrices only,
-and its minimum eigenvalue (SPEC §5: accept min_eig >= -1e-9). No cvxpy here: ``rnnmpc
+and its minimum eigenvalue (a certificate is accepted when min_eig >= -1e-9). No cvxpy here: ``rnnmpc
 certify`` and the SDP acceptance test both call these functions.
 
 Each LMI is derived from the quadratic inequality of its proof (Appendix A), not copied:

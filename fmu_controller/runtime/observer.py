@@ -4,7 +4,7 @@
     v_hat(k)   = At x_hat + Bt u + Lt (y - C x_hat)
 
 with A, B, B_q, q of eq:plant_dynamics_q_open_loop (fmu_controller.rnn.reformulation) and
-L, Lt = L~ from the design (prop:dISS_observer). Step convention (paper, SPEC §3.3): at t_k
+L, Lt = L~ from the design (prop:dISS_observer). Step convention (the paper's discrete time): at t_k
 the controller computes u_k from x_hat(k), then :meth:`Observer.update` (u_k, y_k) moves the
 estimate to x_hat(k+1).
 

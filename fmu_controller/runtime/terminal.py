@@ -14,7 +14,7 @@ with v_s = At x_bar + Bt u_bar and At_K = At + Bt K, over the rows
     eq:locality_constr_hf       g = At_K,i,  b = v_bar_i(h_f,i) - |v_s,i|
 
 (rows with an infinite bound or g = 0 impose nothing). Deviations from the printed paper
-(feasibility.md item 5, derived from the proof of th:FHOCP_guarantees, A1-A4):
+(derived from the proof of th:FHOCP_guarantees, A1-A4):
 - eq:locality_constr_hf_terminal is printed with v_i(h_f,i)^2 and without the setpoint term;
   the proof needs (v_bar_i(h_f,i) - |v_s,i|)^2 (both v and v_s must lie in the sector region).
 - b_y and b_u are the TIGHTENED bounds (Y~, U~): A1/A2 ask C X_f in Y~ and kappa_f in U~.

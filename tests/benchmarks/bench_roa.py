@@ -1,4 +1,4 @@
-"""Region-of-attraction benchmark (issue 5): the 20 x 20 grid of ``rnnmpc roa`` on the default
+"""Region-of-attraction benchmark: the 20 x 20 grid of ``rnnmpc roa`` on the default
 design with all local cores (target: at most 5 minutes on 2 cores), and optionally the same grid
 in one process to show the speed-up and that the results are identical. Prints the time, the
 feasible fractions and the inclusion checks.
