@@ -130,7 +130,10 @@ def test_inadmissible_setpoint_keeps_last(data, resolver):
 
 
 def test_infeasible_start_uses_static_law(data, resolver):
-    nmpc = TubeNmpc(data, NmpcSettings(horizon=3), resolver)
+    """Without the governor, a start outside the region: static law clipped to U. With it, the
+    first plan is the auxiliary law toward an equilibrium near the estimate (certified), and
+    the target is governed from there."""
+    nmpc = TubeNmpc(data, NmpcSettings(horizon=3, governor=False), resolver)
     nmpc.set_setpoint([0.8])
     x_far = resolver.check([-0.8]).target.x_bar   # far from 0.8: not reachable with N = 3
     r = nmpc.control(x_far)
@@ -139,6 +142,11 @@ def test_infeasible_start_uses_static_law(data, resolver):
     u_static = np.clip(t.u_bar + data.K @ (x_far - t.x_bar), data.u_min, data.u_max)
     np.testing.assert_allclose(r.u, u_static)
     assert nmpc.feasible_at(t.x_bar, t) and not nmpc.feasible_at(x_far, t)
+    gov = TubeNmpc(data, NmpcSettings(horizon=3), resolver)
+    gov.set_setpoint([0.8])
+    r = gov.control(x_far)
+    assert r.status in S.CERTIFIED_STATUSES and gov.infeasible_steps == 0
+    assert gov.plan.target is not gov.target and -0.8 - 1e-9 <= float(gov.plan.target.y_bar[0]) < 0.8
 
 
 def test_unreachable_setpoint_is_governed(data, resolver):

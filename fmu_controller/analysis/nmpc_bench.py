@@ -26,13 +26,13 @@ baseline's is set_value + set_initial + opti.solve().
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
+from fmu_controller.analysis.sweep import stats_ms
 from fmu_controller.errors import InputError
 from fmu_controller.runtime import status as S
 from fmu_controller.analysis.baseline import OptiBaseline
@@ -88,14 +88,6 @@ def default_setpoints(data: ControllerData, resolver: SetpointResolver) -> tuple
     return tuple(out)
 
 
-def _stats(ms: list[float]) -> dict:
-    a = np.asarray(ms, float)
-    if a.size == 0:
-        return {"median_ms": math.nan, "p95_ms": math.nan, "max_ms": math.nan, "mean_ms": math.nan}
-    return {"median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)), "max_ms": float(a.max()),
-            "mean_ms": float(a.mean())}
-
-
 def closed_loop(data: ControllerData, N: int, settings: BenchSettings, setpoints: tuple,
                 resolver: SetpointResolver, progress: Callable[[str], None] | None = None) -> dict:
     rng = np.random.default_rng([settings.seed, N])
@@ -145,13 +137,13 @@ def closed_loop(data: ControllerData, N: int, settings: BenchSettings, setpoints
         if progress is not None and (k + 1) % 25 == 0:
             progress(f"N={N}: {k + 1}/{settings.steps} steps")
     fails = statuses.get(S.FALLBACK, 0) + statuses.get(S.INFEASIBLE, 0)
-    ours = {**_stats(ours_ms), "failures": int(fails), "candidate_steps": int(nmpc.candidate_steps),
+    ours = {**stats_ms(ours_ms), "failures": int(fails), "candidate_steps": int(nmpc.candidate_steps),
             "suboptimal_steps": int(nmpc.suboptimal_steps), "governed_steps": int(nmpc.governed_steps),
             "infeasible_steps": int(nmpc.infeasible_steps),
             "steps": int(settings.steps), "statuses": statuses, "build_s": float(nmpc.build_seconds)}
     out = {"ours": ours, "checks": checks}
     if base is not None:
-        out["baseline"] = {**_stats(base_ms), "failures": int(base_fail), "steps": int(settings.steps)}
+        out["baseline"] = {**stats_ms(base_ms), "failures": int(base_fail), "steps": int(settings.steps)}
         out["ratio_median"] = float(out["baseline"]["median_ms"] / ours["median_ms"])
         out["ratio_p95"] = float(out["baseline"]["p95_ms"] / ours["p95_ms"])
         out["max_cost_below_ours"] = float(cost_diff)

@@ -1,24 +1,28 @@
 """The FHOCP opt:NMPC as one stage-ordered CasADi SX NLP, and the same constraints in numpy.
 
-Decision vector (multiple shooting, stage-ordered so FATROP's structure detection applies):
+Decision vector (multiple shooting, stage-ordered):
     z = [x~0, u~0, x~1, u~1, ..., x~(N-1), u~(N-1), x~N]
-Parameters p = [x_hat (n), x_bar (n), u_bar (m), 1/gamma_f (1)].
+Parameters p = [x_hat (n), x_bar (n), u_bar (m), 1/gamma_f (1), x_c (n), u_c (m)]: the terminal
+set's target and the centre of the cost (the same target in the printed problem).
 
-Constraints, in this order for tau = 0..N-1 (FATROP needs every stage to start with its
-gap-closing equality), then the terminal row:
+Constraints, in this order for tau = 0..N-1, then the terminal row:
     dyn[tau]    x~(tau+1) - f(x~tau, u~tau) = 0           opt:NMPC_system (f: RnnModel, w = 0)
-    init        (x_hat - x~0)' (P_c/gamma_c) (x_hat - x~0) <= 1   opt:NMPC_init   (tau = 0 only)
+    init        ||x_hat - x~0||_(P_c/gamma_c) <= 1                opt:NMPC_init   (tau = 0 only)
     out[tau]    y_min_t <= C x~tau <= y_max_t              opt:NMPC_outputcstr
     loc[tau]    |At_i x~tau + Bt_i u~tau| <= min(v_bar_c,i, v_bar_o,i), finite rows only
                                                           opt:NMPC_localcstr_control / _observer
-    terminal    (x~N - x_bar)' P_f (x~N - x_bar) / gamma_f <= 1   opt:NMPC_terminal
+    terminal    ||x~N - x_bar||_(P_f/gamma_f) <= 1                opt:NMPC_terminal
 and simple bounds u_min_t <= u~tau <= u_max_t (opt:NMPC_input). Cost J of opt:NMPC:
     sum_tau ||x~tau - x_bar||^2_Lambda_x + ||u~tau - u_bar||^2_Lambda_u + ||x~N - x_bar||^2_P_f.
 The dynamics use ``RnnModel.casadi_step()`` (SX) and, in numpy, ``RnnModel.step``: one model
 definition. Each inequality is backed off by ``backoff`` (absolute on linear rows, relative on
 the two ellipsoids) so that the solver's tolerance never turns into a violation of the true
 constraints; :meth:`Fhocp.violation` measures a candidate against the TRUE (un-backed-off)
-constraints. Deviation from the printed problem: none besides the backoff (a restriction).
+constraints. The two ellipsoid rows are written as smoothed norms sqrt(e'Me + eps^2) <= 1
+(see :func:`_norm`): the same sets up to eps = 1e-6, better conditioned for Newton-type steps.
+Deviations from the printed problem: the backoff and the eps (both restrictions), and a
+separate cost centre (used only by an optional governor mode). :meth:`build_condensed` adds
+the single-shooting restriction the per-step SQP solves.
 """
 from __future__ import annotations
 

@@ -13,23 +13,30 @@ of opt:NMPC for T. One step at x_hat(k):
    terminal state lies in X_f(T'). Among the admissible equilibria of the table
    (fmu_controller.runtime.setpoint.EquilibriumTable) with output between T and R, and R
    itself, the governor takes the one closest to R whose terminal set holds x~N of C (one
-   vectorised numpy test over the table); that target T_c is certified with C as a feasible
-   plan, so the target moves without any solver call.
-3. One solve, with a fixed iteration budget. If T_c is not R, the FHOCP is attempted once
-   for an ambitious target T_a between T_c and R (at the governor's current step length,
-   which doubles after each success and halves after each failure; the first attempt after
-   a new request is R itself); the result is applied if it passes the check, and the
-   target becomes T_a. Otherwise (or when T_c = R) the FHOCP for T_c is solved from C and
-   its result is applied if it passes the check AND its cost is no larger than C's cost for
-   T_c (Scokaert, Mayne, Rawlings, "Suboptimal model predictive control (feasibility implies
-   stability)", IEEE TAC 44(3), 1999); otherwise C itself is applied (status ``candidate``,
-   certified, not a failure). The ambitious attempt replaces the T_c solve in that step
-   (``governor_second_solve`` = False) so that a step costs at most one solve.
-   Solver: CasADi sqpmethod with the active-set QP solver qrqp, exact Hessian, warm-started
-   from C and, for the dual variables, from the last accepted solve; ``max_iter`` SQP
-   iterations and ``qp_max_iter`` QP iterations bound the work of a step (iterations, not
-   wall time, so traces are deterministic). No forked process, no problem known infeasible
-   is attempted (a target whose equilibrium is inadmissible never reaches a solver).
+   vectorised numpy test over the table); if none does (near the ends of the admissible
+   interval the terminal sets are smaller than the table's spacing), it bisects on the
+   output between T and the next table point with exact equilibria (``REFINE_STEPS``). That
+   target T_c is certified with C as a feasible plan: the target moves without a solve.
+3. One solve, with a fixed iteration budget. If T_c is not R, the FHOCP is solved once for an
+   ambitious target T_a between T_c and R, at the governor's step length (R itself after a
+   new request; doubled after a success, halved after a failure); its result is applied if
+   it passes the check, and the target becomes T_a (no cost comparison: the target moved).
+   Otherwise (T_c = R, or with ``governor_lookahead`` after a failed ambitious solve, then
+   with the cost centred at R) the FHOCP for T_c is solved from C and its result is applied
+   if it passes the check AND its cost is no larger than C's cost for T_c (Scokaert, Mayne,
+   Rawlings, "Suboptimal model predictive control (feasibility implies stability)", IEEE TAC
+   44(3), 1999); otherwise C itself is applied (status ``candidate``, certified, not a
+   failure). By default a step costs at most one solve.
+   Solver: CasADi sqpmethod with the active-set QP solver qrqp, exact Hessian, on the
+   condensed restriction of :meth:`Fhocp.build_condensed` (inputs and a scalar theta that
+   places x~0 on the segment from x_hat to C's x~0, so C itself is a feasible point),
+   warm-started from C and, for the dual variables, from the last accepted solve;
+   ``max_iter`` SQP iterations and ``qp_max_iter`` QP iterations bound the work of a step
+   (iterations, not wall time, so traces are deterministic). No forked process; no problem
+   known infeasible is attempted (an inadmissible target never reaches a solver).
+   Without a plan (start, or after an infeasible step) C is the auxiliary-law plan from x_hat
+   for R, or else for one of the ``COLD_TRIES`` table targets nearest to C x_hat, the first
+   that passes the check; the governor then starts from its target.
 4. Without a certified candidate (no plan yet, or C fails its check, e.g. on a plant that
    differs from the model): the FHOCP for T is solved from C (or, cold, from the auxiliary
    law simulated from x_hat) by the solvers in ``settings.solvers`` in order, each with its
@@ -54,10 +61,12 @@ previous cost minus the stage cost (A3), so the nominal stage cost is summable a
 x_bar (suboptimal MPC, Scokaert-Mayne-Rawlings; robustness: Pannocchia, Rawlings, Wright,
 Systems & Control Letters 60(9), 2011). Near x_bar(T), X_f(T') holds the terminal state for
 every admissible T' close enough to T (x_bar and gamma_f are continuous on the admissible
-interval, gamma_f > 0 there), so the governor advances by a step bounded below on the
-compact set of targets between T and R, and reaches R after finitely many moves (a command
-governor argument, Gilbert and Kolmanovsky, Automatica 38(12), 2002). The ambitious attempt
-only makes the moves longer. The MPC for tracking with an artificial steady state (Limon et
+interval, gamma_f > 0 in its interior), so once the plan has settled the governor (with its
+bisection) advances by a step bounded below on the compact set of targets between T and R,
+and reaches R after finitely many moves (a command governor argument, Gilbert and
+Kolmanovsky, Automatica 38(12), 2002). The ambitious solve only makes the moves longer.
+What is proved is feasibility, constraints and tubes at every step; how fast R is reached is
+measured (``rnnmpc bench``, sweep part), not proved. The MPC for tracking with an artificial steady state (Limon et
 al., IEEE TAC 63(11), 2018) was tried as the alternative: with the equilibrium as decision
 variable the SQP subproblems were harder (more iterations, QP solves of seconds) and the
 setpoints were reached later, so the governor with candidate targets is used.
@@ -96,6 +105,8 @@ KNOWN_SOLVERS = ("sqp", "ipopt")
 GOVERNOR_MARGIN = 1e-6
 #: bisection steps of the governor between the table's targets (each one equilibrium solve)
 REFINE_STEPS = 5
+#: table targets tried for a first plan when the request's auxiliary-law plan fails its check
+COLD_TRIES = 3
 
 
 class ControllerClosed(RuntimeFailure):
@@ -114,6 +125,8 @@ class NmpcSettings:
     check_tol: float = 1e-9
     check_evaluator: str = "casadi"  # acceptance check: compiled g ("casadi") or the numpy twin
     governor: bool = True            # move the tracked target toward an unreachable request
+    governor_grow: float = 2.0       # ambitious step length after a success: this times the step made
+    governor_shrink: float = 0.5     # ... after a failure: this times the step tried
     governor_lookahead: bool = False  # after a failed ambitious solve, solve for T_c with the request's cost
 
     def __post_init__(self) -> None:
@@ -125,6 +138,8 @@ class NmpcSettings:
         if not self.solvers or any(s not in KNOWN_SOLVERS for s in self.solvers) or \
                 len(set(self.solvers)) != len(self.solvers):
             raise InputError(f"nmpc.solvers: {list(self.solvers)}; known: {list(KNOWN_SOLVERS)} (each once)")
+        if not (float(self.governor_grow) >= 1.0 and 0.0 < float(self.governor_shrink) < 1.0):
+            raise InputError("nmpc.governor_grow must be >= 1 and nmpc.governor_shrink in (0, 1)")
         for name in ("tol", "backoff", "check_tol"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
@@ -280,6 +295,20 @@ class TubeNmpc:
             xs[k + 1] = mdl.step(xs[k], us[k])
         return Plan(xs, us, target)
 
+    def _cold_candidate(self, x_hat: np.ndarray, request: Target) -> Plan:
+        """Without a plan: the auxiliary-law plan from x_hat for the request, or else for one of
+        the table's targets nearest to the estimate's output, the first that passes the check
+        (the governor then moves on from there); the request's plan if none does."""
+        first = self.cold_plan(x_hat, request)
+        if self._check(first, x_hat)[0] <= self.settings.check_tol or not self.settings.governor:
+            return first
+        y = float((self.data.model.C @ x_hat)[0])
+        for i in np.argsort(np.abs(self._tab_y - y), kind="stable")[:COLD_TRIES]:
+            plan = self.cold_plan(x_hat, self.resolver.table.target(int(self._tab_idx[i])))
+            if self._check(plan, x_hat)[0] <= self.settings.check_tol:
+                return plan
+        return first
+
     def _resimulate(self, xs0: np.ndarray, us: np.ndarray, target: Target) -> Plan:
         xs = np.empty((us.shape[0] + 1, xs0.size))
         xs[0] = xs0
@@ -418,7 +447,7 @@ class TubeNmpc:
                               time.perf_counter() - t0, 0, math.nan, (), False, self.plan, why)
         attempts, iters, solver, message = [], 0, "", ""
         new, status, cost = None, "", math.nan
-        cand = self.shifted(self.plan) if self.plan is not None else self.cold_plan(x_hat, request)
+        cand = self.shifted(self.plan) if self.plan is not None else self._cold_candidate(x_hat, request)
         c_viol, c_where, _ = self._check(cand, x_hat)
         certified = c_viol <= s.check_tol
         if certified:
@@ -434,11 +463,11 @@ class TubeNmpc:
                 iters += r.iterations
                 d_a = abs(float(t_a.y_bar[0]) - float(t_c.y_bar[0]))
                 if r.plan is not None:
-                    self._step_len = 2.0 * d_a
+                    self._step_len = s.governor_grow * d_a
                     new, cost, solver, self._lam = r.plan, r.cost, main, r.lam
                     status = OPTIMAL if r.converged else SUBOPTIMAL
                 else:
-                    self._step_len = 0.5 * min(self._step_len, d_a)
+                    self._step_len = s.governor_shrink * min(self._step_len, d_a)
             if new is None and (not governed or s.governor_lookahead):
                 # governed: the FHOCP for T_c with its cost centred at the request (pushes toward
                 # it; no cost comparison, the target moves); otherwise the plain SMR solve
@@ -451,7 +480,6 @@ class TubeNmpc:
             if new is None:
                 new, cost, status = cand, c_cost, CANDIDATE
         else:
-            target = cand.target
             for i, name in enumerate(s.solvers):
                 r = self._solve(name, x_hat, cand, cold=(i > 0 or self.plan is None))
                 attempts.append(r.attempt)
@@ -466,7 +494,6 @@ class TubeNmpc:
             elif new is None:
                 status = INFEASIBLE
                 message = "FHOCP infeasible and no previous plan: static law clipped to U"
-            del target
         if status == INFEASIBLE:
             self.infeasible_steps += 1
             self.plan = None
