@@ -49,7 +49,7 @@ def test_batch_on_local_cluster_equals_local_processes(cluster, fmu_dir):
     assert dask.report["per_seed"] == local.report["per_seed"]
     assert dask.report["checks"] == local.report["checks"]
     strip = lambda r: {k: v for k, v in r.items() if k not in ("wall_s", "cosim_wall_s", "fmu_setup_s", "loop_s",  # noqa: E731
-                                                            "real_time_factor", "real_time_factor_total",
+                                                            "real_time_factor", "real_time_factor_total", "do_step_s",
                                                             "solve_time_s")}
     for a, b in zip(local.per_seed_reports, dask.per_seed_reports):
         assert strip(a) == strip(b)
