@@ -26,6 +26,7 @@ Both instances are always terminated and freed, also on an FMU error and on Ctrl
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 import time
@@ -294,4 +295,9 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1:]))
+    rc = main(sys.argv[1:])
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # Every FMU is terminated and freed and the result is on disk: skip the interpreter's
+    # teardown, where native libraries the FMUs loaded (CasADi) can crash in their finalisers.
+    os._exit(rc)
