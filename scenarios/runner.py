@@ -53,6 +53,14 @@ REPORT_VERSION = 1
 _ROOT = Path(__file__).resolve().parents[1]
 #: columns that hold timings, different in every run (left out of trace comparisons)
 TIMING_COLUMNS = ("solve_time_s",)
+#: report keys that hold timings (wall clock): everything else is deterministic
+TIMING_REPORT_KEYS = ("wall_s", "cosim_wall_s", "fmu_setup_s", "loop_s", "do_step_s", "real_time_factor",
+                      "real_time_factor_total", "solve_time_s")
+
+
+def without_timings(report: dict) -> dict:
+    """The report without its wall-clock figures (for determinism comparisons)."""
+    return {k: v for k, v in report.items() if k not in TIMING_REPORT_KEYS}
 
 
 @dataclass(frozen=True, eq=False)
@@ -240,4 +248,5 @@ def _file_sha256(path: str) -> str | None:
     return hashlib.sha256(p.read_bytes()).hexdigest() if p.is_file() else None
 
 
-__all__ = ["RunResult", "run_scenario", "execute", "build_report", "as_scenario", "TIMING_COLUMNS"]
+__all__ = ["RunResult", "run_scenario", "execute", "build_report", "as_scenario", "TIMING_COLUMNS",
+           "TIMING_REPORT_KEYS", "without_timings"]

@@ -10,6 +10,7 @@ from fmu_controller.analysis.roa import RoaSettings, run_roa
 from fmu_controller.runtime.design_data import load_design_for_runtime
 from scenarios import LIBRARY
 from scenarios.batch import parse_seeds, run_batch
+from scenarios.runner import TIMING_REPORT_KEYS, without_timings
 from scenarios.schema import load_scenario
 
 distributed = pytest.importorskip("dask.distributed", reason="dask is part of the test extra")
@@ -48,11 +49,9 @@ def test_batch_on_local_cluster_equals_local_processes(cluster, fmu_dir):
     assert [r["seed"] for r in dask.report["per_seed"]] == SEEDS
     assert dask.report["per_seed"] == local.report["per_seed"]
     assert dask.report["checks"] == local.report["checks"]
-    strip = lambda r: {k: v for k, v in r.items() if k not in ("wall_s", "cosim_wall_s", "fmu_setup_s", "loop_s",  # noqa: E731
-                                                            "real_time_factor", "real_time_factor_total", "do_step_s",
-                                                            "solve_time_s")}
     for a, b in zip(local.per_seed_reports, dask.per_seed_reports):
-        assert strip(a) == strip(b)
+        assert without_timings(a) == without_timings(b)
+    assert set(TIMING_REPORT_KEYS) <= set(local.per_seed_reports[0])   # the list names real keys
     # different seeds really are different runs
     y = [r["checks"]["tube_y"]["worst_margin"] for r in local.per_seed_reports]
     assert len(set(y)) == len(SEEDS)
