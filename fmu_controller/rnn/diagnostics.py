@@ -26,6 +26,11 @@ from fmu_controller.rnn.model import RnnModel
 from fmu_controller.rnn.reformulation import reformulate
 
 PBH_TOL = 1e-8
+#: evaluation budget (times n + 1) of each window estimate in :func:`residual_bounds`: on poorly
+#: observable windows Levenberg-Marquardt crawled for 600+ evaluations (minutes of CPU per model
+#: at 100 (n + 1)); at 5 (n + 1) the bounds of an 8-state pH model agreed with the uncapped ones
+#: to 1e-7 pH in 40 s of CPU instead of several minutes.
+WINDOW_NFEV = 5
 
 
 def spectral_radius(M: np.ndarray) -> float:
@@ -98,7 +103,8 @@ def residual_bounds(model: RnnModel, u_phys: np.ndarray, y_phys: np.ndarray, was
       e1(k) = y(k+1) - C f(x_hat(k|k), u(k))               (one-step output residual)
       r(k)  = x_hat(k+1|k+1) - f(x_hat(k|k), u(k))         (one-step state residual)
     and ``w_input_equiv`` = |e1| / |C B| is the input-additive disturbance (D = B w) that
-    produces e1 to first order. All bounds are max, p99 and RMS over the samples.
+    produces e1 to first order. All bounds are max, p99 and RMS over the samples. Each window
+    estimate is a Levenberg-Marquardt fit capped at WINDOW_NFEV (n + 1) evaluations.
     """
     nm = model.normalisation
     fr = free_run(model, u_phys, y_phys, washout)
@@ -116,7 +122,7 @@ def residual_bounds(model: RnnModel, u_phys: np.ndarray, y_phys: np.ndarray, was
             r = Y[:, 0] - yy
             return r if np.all(np.isfinite(r)) else np.full_like(yy, 1e3)
 
-        x0 = least_squares(res, guess, method="lm", xtol=1e-10, ftol=1e-10, max_nfev=100 * (model.n + 1)).x
+        x0 = least_squares(res, guess, method="lm", xtol=1e-8, ftol=1e-8, max_nfev=WINDOW_NFEV * (model.n + 1)).x
         X, _, _ = model.simulate(un[a:b], x0)
         return X[-1], x0
 

@@ -99,6 +99,7 @@ class Identified:
     seconds: float
     u_box: tuple[float, float]
     selected_round: int = 0
+    cpu_seconds: float = 0.0        # CPU time of this process (the starts' own is in each start)
 
 
 @dataclass(frozen=True, eq=False)
@@ -166,7 +167,8 @@ def _log_start(c: _Candidate) -> None:
 
 
 def identify(ds: Dataset, st: IdentifySettings) -> Identified:
-    t0 = time.perf_counter()
+    """Multi-start training, screen, selection (module docstring); raises NotCertifiable."""
+    t0, cpu0 = time.perf_counter(), time.process_time()
     s = st.train
     for name in ("val", "test"):
         if len(getattr(ds, name)) <= s.eval_washout + 10:
@@ -218,4 +220,4 @@ def identify(ds: Dataset, st: IdentifySettings) -> Identified:
              metrics["test"]["nrmse_fit_percent"], metrics["test"]["rmse"])
     return Identified(model=model, metrics=metrics, diagnostics=diag, starts=[c.summary for c in cands],
                       selected_seed=chosen.result.seed, seconds=time.perf_counter() - t0, u_box=u_box,
-                      selected_round=chosen.round)
+                      selected_round=chosen.round, cpu_seconds=time.process_time() - cpu0)

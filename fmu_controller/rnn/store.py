@@ -40,7 +40,7 @@ def model_document(res: Identified, ds: Dataset, settings: IdentifySettings, com
         "diagnostics": res.diagnostics,
         "identification": {"settings": settings.to_dict(), "u_box": list(res.u_box), "starts": res.starts,
                            "selected_seed": res.selected_seed, "selected_round": res.selected_round,
-                           "seconds": res.seconds},
+                           "seconds": res.seconds, "cpu_seconds_main_process": res.cpu_seconds},
         "data": ds.describe(),
     }
     prov = provenance(config=settings.to_dict(), inputs={ds.source: ds.sha256}, command=command)
