@@ -165,45 +165,62 @@ class Fhocp:
     def build_condensed(self) -> None:
         """A restriction of the problem for the per-step SQP, condensed (single shooting).
 
-        The initial nominal state is confined to the segment between the estimate and the
-        initial state x~0_c of a reference plan (the certified candidate),
-        x~0 = x_hat + theta (x~0_c - x_hat), theta in [0, 1]: both ends satisfy the init row
-        (e = 0, and the candidate's e), so every point of the segment does (the tube is
-        convex) and the init row can be dropped. Decision w = [theta, u~0, ..., u~(N-1)];
-        x~(tau+1) = f(x~tau, u~tau) are expressions of w (every iterate is a trajectory of the
-        model); rows = the multiple-shooting rows without dyn and init, same bounds;
-        parameters [p, x~0_c]. Every feasible point is feasible for opt:NMPC and the
-        candidate itself is one (theta = 1), so warm-started from it the SQP starts feasible
-        and its result can be compared with it (the runtime re-checks the result anyway).
-        Reasons: n + N m -> 1 + N m variables, no dynamics defects, and no badly scaled init
-        ellipsoid (P_c/gamma_c has a condition number of about 1e5 on the pH design; without
-        its curvature, which the first SQP steps do not have, full steps left the tube by
-        orders of magnitude). ``condensed_z(w, p)`` maps w to z."""
+        The initial nominal state is confined to the triangle of three points of the tube
+        E(P_c/gamma_c) around x_hat: x_hat itself, the initial state x~0_c of a reference plan
+        (the certified candidate) and the tube point x~0_t furthest toward the target
+        (:meth:`toward_point`): x~0 = x_hat + a (x~0_c - x_hat) + b (x~0_t - x_hat), a, b >= 0,
+        a + b <= 1. All three satisfy the init row and the tube is convex, so the init row can
+        be dropped. Decision w = [a, b, u~0, ..., u~(N-1)]; x~(tau+1) = f(x~tau, u~tau) are
+        expressions of w (every iterate is a trajectory of the model); rows = the multiple-
+        shooting rows without dyn and init, plus a + b <= 1; parameters [p, x~0_c, x~0_t].
+        Every feasible point is feasible for opt:NMPC and the candidate itself is one (a = 1),
+        so warm-started from it the SQP starts feasible and its result can be compared with it
+        (the runtime re-checks the result anyway). Reasons: 2 + N m variables instead of
+        (N + 1) n + N m, no dynamics defects, and no badly scaled init ellipsoid (P_c/gamma_c
+        has a condition number of about 1e5 on the pH design; without its curvature, which the
+        first SQP steps do not have, full steps left the tube by orders of magnitude). The
+        toward point keeps most of the freedom of x~0 that matters when the target moves
+        (with x~0 only on the segment to x~0_c, 7 of 50 sweep setpoints were missed instead of
+        3). ``condensed_z(w, p)`` maps w to z."""
         d, n, m, N = self.data, self.n, self.m, self.N
         f = d.model.casadi_step()
         w0 = ca.SX.zeros(d.model.d, 1)
-        w, p = ca.SX.sym("w", 1 + N * m), ca.SX.sym("p", self.np_ + n)
-        x_hat, x0c = p[:n], p[self.np_:]
-        xs, parts_z = [x_hat + w[0] * (x0c - x_hat)], []
+        nh = 2                               # weights of x~0_c and of the toward point
+        w, p = ca.SX.sym("w", nh + N * m), ca.SX.sym("p", self.np_ + 2 * n)
+        x_hat, x0c, x0t = p[:n], p[self.np_:self.np_ + n], p[self.np_ + n:]
+        x0 = x_hat + w[0] * (x0c - x_hat) + w[1] * (x0t - x_hat)
+        xs, parts_z = [x0], []
         for k in range(N):
-            uk = w[1 + k * m:1 + (k + 1) * m]
+            uk = w[nh + k * m:nh + (k + 1) * m]
             parts_z += [xs[-1], uk]
             xs.append(f(xs[-1], uk, w0)[0])
         z = ca.vertcat(*parts_z, xs[-1])
         parts = self._constraints(z, p[:self.np_], lambda x, u: f(x, u, w0)[0], ca)
         keep = [i for i, r in enumerate(self.rows) if not (r.equality or r.name == "init")]
-        g = ca.vertcat(*[parts[i] for i in keep])
+        g = ca.vertcat(*[parts[i] for i in keep], ca.sum1(w[:nh]))
         rows = np.concatenate([np.arange(self.rows[i].start, self.rows[i].start + self.rows[i].size) for i in keep])
         self.condensed_nlp = {"x": w, "p": p, "f": self._cost(z, p[:self.np_], ca), "g": g}
-        self.condensed_lbg, self.condensed_ubg = self.lbg[rows], self.ubg[rows]
+        self.condensed_lbg = np.concatenate([self.lbg[rows], [-np.inf]])
+        self.condensed_ubg = np.concatenate([self.ubg[rows], [1.0]])
         u_idx = np.concatenate([np.arange(self.u_slice(k).start, self.u_slice(k).stop) for k in range(N)])
-        self.condensed_lbx = np.concatenate([[0.0], self.lbx[u_idx]])
-        self.condensed_ubx = np.concatenate([[1.0], self.ubx[u_idx]])
+        self.condensed_lbx = np.concatenate([np.zeros(nh), self.lbx[u_idx]])
+        self.condensed_ubx = np.concatenate([np.ones(nh), self.ubx[u_idx]])
+        self._nh = nh
         self.condensed_z = Buffered(ca.Function("fhocp_condensed_z", [w, p], [z], ["w", "p"], ["z"]))
+
+    def toward_point(self, x_hat: np.ndarray, x_goal: np.ndarray) -> np.ndarray:
+        """The point of the tube ellipsoid around x_hat furthest in the direction of x_goal:
+        x_hat + M^-1 d / sqrt(d' M^-1 d), d = x_goal - x_hat, M = P_c/gamma_c (slightly inside)."""
+        d = np.asarray(x_goal, float) - np.asarray(x_hat, float)
+        Md = np.linalg.solve(self.data.P_c_scaled, d)
+        den = float(d @ Md)
+        if not den > 0:
+            return np.asarray(x_hat, float).copy()
+        return x_hat + (1.0 - HULL_MARGIN) * Md / math.sqrt(den)
 
     def condense(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
         """w of a plan relative to itself (theta = 1: x~0_c = xs[0]), and its parameter tail."""
-        return np.concatenate([[1.0], np.asarray(us, float).ravel()])
+        return np.concatenate([[1.0], np.zeros(self._nh - 1), np.asarray(us, float).ravel()])
 
     def release(self) -> None:
         """Drop every CasADi object (expressions and Functions); the numpy twin keeps working."""
@@ -257,6 +274,9 @@ class Fhocp:
             worst, where = float(vx.max()), "input_bounds"
         return worst, where
 
+
+#: the toward point sits this fraction inside the tube ellipsoid
+HULL_MARGIN = 1e-6
 
 #: smoothing of the ellipsoid rows written as norms, sqrt(e'Me + ELLIPSOID_EPS^2) <= 1
 ELLIPSOID_EPS = 1e-6

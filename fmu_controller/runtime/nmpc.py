@@ -28,8 +28,9 @@ of opt:NMPC for T. One step at x_hat(k):
    44(3), 1999); otherwise C itself is applied (status ``candidate``, certified, not a
    failure). By default a step costs at most one solve.
    Solver: CasADi sqpmethod with the active-set QP solver qrqp, exact Hessian, on the
-   condensed restriction of :meth:`Fhocp.build_condensed` (inputs and a scalar theta that
-   places x~0 on the segment from x_hat to C's x~0, so C itself is a feasible point),
+   condensed restriction of :meth:`Fhocp.build_condensed` (inputs, and two weights that place
+   x~0 in the triangle of x_hat, C's x~0 and the tube point furthest toward the target, so C
+   itself is a feasible point),
    warm-started from C and, for the dual variables, from the last accepted solve;
    ``max_iter`` SQP iterations and ``qp_max_iter`` QP iterations bound the work of a step
    (iterations, not wall time, so traces are deterministic). No forked process; no problem
@@ -118,7 +119,7 @@ class NmpcSettings:
     horizon: int = 10
     solvers: tuple = ("sqp", "ipopt")  # first: every step (budget); the rest only without a certified plan
     max_iter: int = 10               # SQP iterations per solve (the budget of a step)
-    qp_max_iter: int = 200           # active-set iterations per QP (qrqp)
+    qp_max_iter: int = 50            # active-set iterations per QP (qrqp)
     cold_max_iter: int = 300         # IPOPT iterations (cold starts, feasible_at)
     tol: float = 1e-7                # IPOPT tolerance
     backoff: float = 1e-6
@@ -403,7 +404,8 @@ class TubeNmpc:
         solver = self._solver(name, cold)
         condensed = name == "sqp"
         if condensed:
-            p = np.concatenate([p, guess.xs[0]])   # the segment x_hat -> x~0 of the guess
+            # x~0 in the triangle (x_hat, x~0 of the guess, the tube point toward the target)
+            p = np.concatenate([p, guess.xs[0], fh.toward_point(x_hat, target.x_bar)])
         y_t = float(target.y_bar[0])
         if condensed:
             lam = self._lam if self._lam is not None else (0.0, 0.0)
