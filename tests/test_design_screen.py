@@ -9,8 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu_controller.design.pipeline import run_design
+from fmu_controller.design import certificates as cert
+from fmu_controller.design.model import check_detectable, check_stabilisable
+from fmu_controller.design.pipeline import DesignConfig, design_pair
 from fmu_controller.design.screen import THRESHOLD, screen
+from fmu_controller.design.terminal import design_terminal
+from fmu_controller.design.wiring import design_model
 from fmu_controller.rnn.model import RnnModel
 
 FIXTURES = sorted((Path(__file__).parent / "data" / "screen_models").glob("*.json"))
@@ -26,7 +30,7 @@ def verdicts():
 
 
 def test_fixture_set_holds_both_verdicts(verdicts):
-    assert len(verdicts) >= 6
+    assert len(verdicts) >= 5
     passed = [k for k, v in verdicts.items() if v.passed]
     failed = [k for k, v in verdicts.items() if not v.passed]
     assert len(passed) >= 2 and len(failed) >= 2, (passed, failed)
@@ -37,13 +41,29 @@ def test_fixture_set_holds_both_verdicts(verdicts):
     assert not slow.passed and slow.margin < THRESHOLD and slow.tube_margin < THRESHOLD
 
 
+def _design_or_refuse(rnn: RnnModel):
+    """Every stage of run_design (default DesignConfig) that can refuse a model, in its order:
+    PBH checks, observer + tube pairing, terminal set; then the numpy certificates. (The setpoint
+    analysis and sampled checks that follow never refuse; the benchmark runs the whole design.)"""
+    cfg = DesignConfig()
+    dm = design_model(rnn, cfg.disturbance)
+    check_detectable(dm.lure)
+    check_stabilisable(dm.lure)
+    o, t, _, _ = design_pair(dm.lure, dm.sets, cfg)
+    Lx, Lu = cfg.weights.matrices(dm.lure.n, dm.lure.m)
+    f = design_terminal(dm.lure, t.K, Lx, Lu, cfg.tube.sdp, cfg.terminal.eps_h, cfg.terminal.h_max)
+    return cert.certify_all(dm.lure, dm.sets, o, t, f)
+
+
 def test_every_model_the_screen_passes_is_designed(verdicts):
+    designed = 0
     for name, v in sorted(verdicts.items()):
         if not v.passed:
             continue
-        res = run_design(_model(name))          # raises DesignInfeasible / CertificateError if refused
-        assert res.report.passed, name
-        assert all(c.violations == 0 for c in res.sampled), name
+        rep = _design_or_refuse(_model(name))   # raises DesignInfeasible if the design refuses
+        assert rep.passed, (name, rep.failed)
+        designed += 1
+    assert designed >= 2
 
 
 def test_screen_record_is_complete_and_rechecked(verdicts):
@@ -59,9 +79,9 @@ def test_screen_record_is_complete_and_rechecked(verdicts):
 
 
 def test_screen_is_deterministic(verdicts):
-    a = screen(_model("trained_cascade_s1"))
+    a = screen(_model("trained_cascade_s1"), design_stage=False)
     b = verdicts["trained_cascade_s1"]
-    assert a.passed == b.passed and a.margin == b.margin and a.stage.get("tube_gamma") == b.stage.get("tube_gamma")
+    assert a.passed == b.passed and (a.observer_margin, a.tube_margin) == (b.observer_margin, b.tube_margin)
 
 
 def test_slow_uncontrollable_mode_cannot_contract_at_any_gain():

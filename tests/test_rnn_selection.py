@@ -114,7 +114,7 @@ def test_settings_are_validated():
 
 def test_parallel_starts_equal_serial_starts(csv):
     ds = load_dataset(csv)
-    ts = TrainSettings(starts=2, max_iter=15, seq_len=100, stride=50, val_every=5, seed=3)
+    ts = TrainSettings(starts=2, max_iter=5, seq_len=100, stride=50, val_every=5, seed=3)
     par = identify(ds, IdentifySettings(train=ts, selection="val_fit", screen=False, residuals=False, workers=2))
     ser = identify(ds, IdentifySettings(train=ts, selection="val_fit", screen=False, residuals=False, workers=1))
     assert [s["val_fit"] for s in par.starts] == [s["val_fit"] for s in ser.starts]

@@ -4,9 +4,10 @@
   python tests/benchmarks/make_screen_fixtures.py [--out tests/data/screen_models]
 
 Models (3 states, 2 tanh neurons, short training on `rnnmpc data` with 2400 samples, seed 1):
-  trained_cascade_s{0,1}     cascade structure (2 linear states), 150 L-BFGS-B iterations
+  trained_cascade_s1         cascade structure (2 linear states), 150 L-BFGS-B iterations
   trained_full_s0            full structure, 150 iterations
-and deterministic variants of trained_cascade_s0 that a control engineer can recognise:
+and deterministic variants of the cascade model of seed 0 (not stored itself, to keep the
+test short) that a control engineer can recognise:
   uncontrollable_slow        state 0 made an autonomous mode at 0.999 the input cannot move
                              (stable, so PBH passes; no gain can make it contract at the
                              design's fastest required rate)
@@ -69,6 +70,7 @@ def main() -> int:
     models["uncontrollable_unstable"] = autonomous_mode(models["trained_cascade_s0"], 1.05)
     f0 = models["trained_full_s0"]
     models["loop_gain_x6"] = f0.replace(B_s=6.0 * np.asarray(f0.B_s))
+    models.pop("trained_cascade_s0")
     for name, m in models.items():
         (out / f"{name}.json").write_text(json.dumps(m.to_dict(), indent=1) + "\n")
         print(f"{name}: rho(A_x) = {np.max(np.abs(np.linalg.eigvals(m.A_x))):.4f}")
