@@ -191,8 +191,9 @@ def identify(ds: Dataset, st: IdentifySettings) -> Identified:
             if passed(cands):
                 break
             base = sorted(cands, key=lambda c: -c.result.val_fit)[:st.workers]
-            log.warning("no candidate passed the certifiability screen: certifiability round %d (training %d "
-                        "best start(s) further with weight decay %g)", rnd, len(base), st.push_weight_decay)
+            log.warning("no candidate both passes the certifiability screen and reaches the validation fit floor "
+                        "of %g %%: certifiability round %d (training the %d best start(s) further with weight "
+                        "decay %g)", st.min_val_fit, rnd, len(base), st.push_weight_decay)
             sp = dataclasses.replace(s, weight_decay=st.push_weight_decay)
             more = _run_all([(ds, sp, c.result.seed, centre, u_box, True, rnd, c.result.theta) for c in base],
                             st.workers)
