@@ -1,5 +1,5 @@
-"""Versioned JSON artefacts (SPEC §3.2), generic: the model artefact (issue 3) and the
-design artefact (issue 4) use the same envelope.
+"""Versioned JSON artefacts, generic: the model artefact (``rnnmpc identify``) and the
+design artefact (``rnnmpc design``) use the same envelope.
 
 Envelope keys: ``schema`` (name), ``schema_version`` (int), ``provenance`` (package
 versions, python, git revision if available, input hashes, config), the body keys of the

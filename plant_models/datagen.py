@@ -24,7 +24,8 @@ ProgressFn = Callable[[int, int], None]
 
 @dataclass(frozen=True)
 class DataSettings:
-    """Experiment of ``rnnmpc data`` (defaults: notes/ph_plant.md §6.3)."""
+    """Experiment of ``rnnmpc data``: defaults are the identification experiment of the benchmark
+    literature (Ts = 15 s from the steady state of u0 = 15.55 ml/s, Gaussian noise sigma = 0.01 on y and u)."""
 
     samples: int = 8000
     seed: int = 0

@@ -15,7 +15,7 @@ This is the plant the paper's numerical section controls. Symbols (units ml, cm,
 
 Level models (``PhPlantConfig.level``):
 
-* ``"power"`` (default, variant B of notes/ph_plant.md): q4 = Cv4 (h + z)^n;
+* ``"power"`` (default, variant B): q4 = Cv4 (h + z)^n;
 * ``"sqrt"`` (variant C): q4 = Cv sqrt(h);
 * ``"constant"`` (variant D): h fixed at ``h_const``; the invariants then follow a linear
   ODE for constant flows, integrated exactly by an exponential update.
@@ -52,7 +52,7 @@ _LEVEL_MODELS = ("power", "sqrt", "constant")
 
 @dataclass(frozen=True)
 class PhPlantConfig:
-    """Physical parameters of the tank (nominal values of notes/ph_plant.md §6.2)."""
+    """Physical parameters of the tank (nominal values of the benchmark literature)."""
 
     area_cm2: float = 207.0
     z_cm: float = 11.5

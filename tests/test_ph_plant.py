@@ -1,4 +1,4 @@
-"""Checkable facts 1-11 of notes/ph_plant.md §6.5 for the first-principles pH plant."""
+"""Checkable reference facts 1-11 (steady state, gains, time constants, step responses, integration) of the first-principles pH plant."""
 import math
 
 import numpy as np

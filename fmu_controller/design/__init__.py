@@ -1,4 +1,4 @@
-"""LMI design of observer, gain, tubes and terminal ingredients with certificates (issue 4).
+"""LMI design of observer, gain, tubes and terminal ingredients with certificates.
 
 Only this package imports cvxpy, and only in the SDP modules (observer, controller, terminal,
 sdp, and pipeline through them); the numpy modules (sector, model, wiring, certificates,

@@ -16,7 +16,7 @@ Layout (all matrices in NORMALISED model units unless a key says ``physical``):
                     y_tightened [lo, hi] pH, u_tightened [lo, hi] ml/s}}
   setpoints         {normalised / physical {admissible [lo, hi], static [lo, hi]} (None: empty),
                     grid {y, u, x, valid, gamma_f, admissible, static, y_physical, u_physical}}
-  certificates      [{name, min_eig, size}] every LMI rebuilt in original coordinates (SPEC §3.2)
+  certificates      [{name, min_eig, size}] every LMI rebuilt in original coordinates
   sampled_checks    [{name, samples, violations, worst_margin}]
   controller_data   exactly the keys of fmu_controller.runtime.data.ControllerData.from_dict
                     (model with the design's D_w, Dt; +inf stored as the string "inf"), except

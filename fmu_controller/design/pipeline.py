@@ -1,4 +1,4 @@
-"""The whole design of issue 4 on an identified RNN, from physical-unit settings to the
+"""The whole LMI design on an identified RNN, from physical-unit settings to the
 design artefact (:mod:`fmu_controller.design.artefact`).
 
 Order: structural checks (PBH, before any SDP) -> observer (Steps 1-4) -> gain + tube (Step 1f)

@@ -1,5 +1,5 @@
 """Result types of the design: observer, tube (gain + RPI set), terminal ingredients, and the
-certificate list ``[{name, min_eig}]`` stored in the design artefact (SPEC §3.2).
+certificate list ``[{name, min_eig}]`` stored in the design artefact (key ``certificates``).
 
 All matrices are in ORIGINAL (unscaled, normalised-unit) coordinates. ``to_dict`` /
 ``from_dict`` give plain JSON-able dictionaries (lists of lists), so the artefact writer can
@@ -14,7 +14,7 @@ import numpy as np
 
 from fmu_controller.design.exceptions import DesignInputError
 
-#: a rebuilt LMI is accepted when its minimum eigenvalue is at least -CERT_TOL (SPEC §5)
+#: a rebuilt LMI is accepted when its minimum eigenvalue is at least -CERT_TOL (the project's certificate bar)
 CERT_TOL = 1e-9
 
 

@@ -1,4 +1,4 @@
-"""cvxpy + Clarabel solve wrapper with the acceptance rule of SPEC §5 and a log of every SDP.
+"""cvxpy + Clarabel solve wrapper with the project's acceptance rule and a log of every SDP.
 
 Acceptance: a solve is accepted only if the numpy certificate (rebuilt in original
 coordinates, :mod:`fmu_controller.design.certificates`) passes. "optimal" with a failing

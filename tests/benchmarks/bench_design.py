@@ -1,4 +1,4 @@
-"""Benchmark of the LMI design (issue 4): paper-style Algorithm 1 vs grid/bracketing gamma search,
+"""Benchmark of the LMI design: paper-style Algorithm 1 vs grid/bracketing gamma search,
 uniform vs non-uniform H, on the regional reference model and on a random model of the paper's
 size (n = 8, 5 neurons). Prints one JSON document (SDP counts, seconds, worst min_eig, cond(P),
 tube half-widths). Run: python tests/benchmarks/bench_design.py [--quick]

@@ -1,4 +1,4 @@
-"""Benchmark (issue 4): tube width and admissible setpoints against the process-disturbance bound,
+"""Benchmark: tube width and admissible setpoints against the process-disturbance bound,
 sequential paper-style design vs ours, on the default pH model.
 
 Cases: input-additive |w| <= w_bar for w_bar = 0, 0.02, 0.05, 0.1 ml/s and the residual-sized bound
