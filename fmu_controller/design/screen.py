@@ -29,14 +29,20 @@ tube dissipation LMIs, rebuilt in numpy in original coordinates from the returne
 (:mod:`.certificates`), have min_eig >= -CERT_TOL. PBH detectability / stabilisability
 (lem:NScond_obs, lem:NScond) are checked first, as in the design.
 
-What it does not prove. The design keeps the observer with the best objective (not the
-screen's), then pairs it with its tube and adds the terminal set (Step 3f); the screen's claim
-"passed => the design succeeds" rests on: the tube at H = I only depends on the observer through
-fixed disturbance terms, which a larger tube set always absorbs, and the terminal LMI at H_f = I
-is implied by the tube's closed-loop contraction. The agreement study
-(tests/benchmarks/bench_screen_agreement.py, and a fast test over stored small models) checks it
-against the full design. A failed screen does not prove the design fails: a local design
-(H > I) may still exist; identification treats such a model as not certifiable.
+Tier 2. Tier 1 is a mathematical statement; the design's own SDPs can still fail numerically
+(measured: a model with tier-1 margins of 0.005-0.017 whose tube SDP stopped with Clarabel
+InsufficientProgress at every gamma of the H_c = I grid; another whose terminal SDP at H_f = I
+failed). So a model that passes tier 1 is then run through the default design's own first stage
+(:func:`_design_stage`): its observer search restricted to H = I (the design tries H = I first
+with the same grid and settings, so it finds the same observer), the tube search for that
+observer at H_c = I and the terminal SDP at H_f = I. The verdict passes only if both tiers pass.
+
+What it does not prove. The design pairs several certified observers with their tubes and keeps
+the best pair, whose gain K then feeds the terminal SDP; tier 2 checks the terminal for the first
+pair only. The agreement study (tests/benchmarks/bench_screen_agreement.py, and a fast test over
+stored small models) checks the claim "passed => the design succeeds" against the full design. A
+failed screen does not prove the design fails: a local design (H > I) may still exist;
+identification treats such a model as not certifiable.
 """
 from __future__ import annotations
 
