@@ -1,5 +1,5 @@
-"""The committed default pH model (fmu_controller/artefacts/ph_model.json) meets issue 3's
-bar, re-checked from the artefact and from regenerated `rnnmpc data` output (no retraining)."""
+"""The committed default pH model (fmu_controller/artefacts/ph_model.json) meets its bar
+(test fit >= 93 %, control-oriented diagnostics), re-checked from the artefact and from regenerated `rnnmpc data` output (no retraining)."""
 import hashlib
 
 import numpy as np

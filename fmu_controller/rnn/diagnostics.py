@@ -1,4 +1,6 @@
-"""Control-oriented diagnostics of an identified model (feasibility.md, "What follows").
+"""Control-oriented diagnostics of an identified model: a good free-run fit can hide what
+breaks the LMI design (saturated neurons at the equilibria, a second equilibrium branch,
+an unstable linear part), so these are measured alongside the fit.
 
 - ``activation``: pre-activation v_i = At_i x_bar + Bt_i u_bar of each neuron at the
   equilibria over the input box (min, max, max |v|); the regional sector condition

@@ -8,7 +8,8 @@ after bracketing u_bar on the static map u -> y(u) swept over the input box (squ
 systems: m = p). The static map is swept *up and down* like a plant experiment: at each
 input level the model is run from the previous equilibrium until it settles, then the
 equilibrium is polished by Newton; a bistable model shows different branches up and
-down (feasibility.md). All quantities are in normalised units; physical wrappers convert
+down (a fit-only model of the pH data was bistable: sweeping u upward landed on a spurious
+branch at pH 8.08 where the plant sits at pH 6.43). All quantities are in normalised units; physical wrappers convert
 through the model's normalisation.
 """
 from __future__ import annotations

@@ -7,7 +7,9 @@ design is written there). (u_0, y_0) is the *centre*: the bias-free class is
 odd-symmetric, f(-x, -u) = -f(x, u), so (x, u_n, y_n) = (0, 0, 0) is always an
 equilibrium and (u_0, y_0) is a point of the model's static map. The centre is either
 fixed (middle of the training ranges), placed at the static map's inflection estimated
-from data, or trained with the weights (feasibility.md, second round).
+from data, or trained with the weights (on pH data, learning the centre removed the
+bistability of fit-only models at no cost in fit: the centre lands near the titration
+curve's inflection).
 The scales are half the training ranges, so the data span about [-1, 1].
 """
 from __future__ import annotations

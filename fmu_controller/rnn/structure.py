@@ -9,7 +9,9 @@ structure (training only frees the unmasked entries). Structures:
                outputs drive the ``n - n_linear`` output states x_o (x_o+ = A_ol x_l +
                A_oo x_o + B_u,o u + B_s,o s(v)); y = C_o x_o. Zeros: A_x[l, o], B_s[l, :],
                At[:, o], C[:, l]. No output state feeds the neurons back, so the loop
-               through the nonlinearity is open (feasibility.md: globally certifiable).
+               through the nonlinearity is open: with a stable linear part the model is
+               globally incrementally stable, and on pH data the global design (H = I)
+               was feasible for this structure at the same fit as the full one.
 """
 from __future__ import annotations
 
