@@ -54,3 +54,32 @@ def test_why_run_reaches_every_setpoint(data):
     assert r["violations"] == 0 and r["worst_samples_to_reach"] < 40
     assert r["governed_steps"] > 0
     assert r["statuses"].get("fallback", 0) == 0 and r["statuses"].get("infeasible", 0) == 0
+
+
+def test_rejected_governor_solve_is_salvaged_only_when_certified(data):
+    """A governor solve rejected for its ambitious target may still be applied for a nearer
+    target whose terminal set holds its terminal state: every such step must pass the numpy
+    check of opt:NMPC for the target it reports, and that target must lie between the previous
+    target and the request (RNN as plant, steady state at pH 6.46, request 7.65)."""
+    nmpc = TubeNmpc(data, NmpcSettings(horizon=10))
+    nm, mdl = data.model.normalisation, data.model
+    start = nmpc.resolver.check_physical([6.46]).target
+    nmpc.set_setpoint(start.y_bar)
+    x = start.x_bar.copy()
+    nmpc.control(x)
+    nmpc.set_setpoint(nm.y_to_model([7.65]))
+    request, salvaged = nmpc.target, 0
+    for _ in range(20):
+        before = nmpc.tracked
+        r = nmpc.control(x)
+        if any(a[2] == "governed iterate" for a in r.attempts):
+            salvaged += 1
+            t = r.plan.target
+            viol, where = nmpc.fhocp.violation(nmpc.fhocp.pack(r.plan.xs, r.plan.us),
+                                               nmpc.fhocp.params(x, t), "numpy")
+            assert viol <= nmpc.settings.check_tol, where
+            y0, y1, yt = float(before.y_bar[0]), float(request.y_bar[0]), float(t.y_bar[0])
+            assert min(y0, y1) <= yt <= max(y0, y1) and yt != y0
+        x = mdl.step(x, r.u)
+    assert salvaged > 0
+    nmpc.close()

@@ -165,30 +165,36 @@ class Fhocp:
     def build_condensed(self) -> None:
         """A restriction of the problem for the per-step SQP, condensed (single shooting).
 
-        The initial nominal state is confined to the triangle of three points of the tube
+        The initial nominal state is confined to the simplex of four points of the tube
         E(P_c/gamma_c) around x_hat: x_hat itself, the initial state x~0_c of a reference plan
-        (the certified candidate) and the tube point x~0_t furthest toward the target
-        (:meth:`toward_point`): x~0 = x_hat + a (x~0_c - x_hat) + b (x~0_t - x_hat), a, b >= 0,
-        a + b <= 1. All three satisfy the init row and the tube is convex, so the init row can
-        be dropped. Decision w = [a, b, u~0, ..., u~(N-1)]; x~(tau+1) = f(x~tau, u~tau) are
-        expressions of w (every iterate is a trajectory of the model); rows = the multiple-
-        shooting rows without dyn and init, plus a + b <= 1; parameters [p, x~0_c, x~0_t].
+        (the certified candidate), the tube point x~0_t furthest toward the target's state
+        (:meth:`toward_point`) and the tube point x~0_y whose output is furthest toward the
+        target's output (:meth:`output_point`): x~0 = x_hat + a (x~0_c - x_hat) +
+        b (x~0_t - x_hat) + c (x~0_y - x_hat), a, b, c >= 0, a + b + c <= 1. All four satisfy
+        the init row and the tube is convex, so the init row can be dropped. Decision
+        w = [a, b, c, u~0, ..., u~(N-1)]; x~(tau+1) = f(x~tau, u~tau) are expressions of w (every
+        iterate is a trajectory of the model); rows = the multiple-shooting rows without dyn and
+        init, plus a + b + c <= 1; parameters [p, x~0_c, x~0_t, x~0_y].
         Every feasible point is feasible for opt:NMPC and the candidate itself is one (a = 1),
         so warm-started from it the SQP starts feasible and its result can be compared with it
-        (the runtime re-checks the result anyway). Reasons: 2 + N m variables instead of
+        (the runtime re-checks the result anyway). Reasons: 3 + N m variables instead of
         (N + 1) n + N m, no dynamics defects, and no badly scaled init ellipsoid (P_c/gamma_c
         has a condition number of about 1e5 on the pH design; without its curvature, which the
-        first SQP steps do not have, full steps left the tube by orders of magnitude). The
-        toward point keeps most of the freedom of x~0 that matters when the target moves
-        (with x~0 only on the segment to x~0_c, 7 of 50 sweep setpoints were missed instead of
-        3). ``condensed_z(w, p)`` maps w to z."""
+        first SQP steps do not have, full steps left the tube by orders of magnitude; x~0 free
+        in the whole tube, written as x_hat + L^-T v with ||v|| <= 1, was tried too: 17 of 50
+        sweep setpoints missed). The extra points keep the freedom of x~0 that matters when the
+        target moves (pH sweep: with x~0 only on the segment to x~0_c 7 of 50 setpoints were
+        missed, with the triangle without x~0_y 3, with x~0_y 1; the remaining miss is a move
+        to the low end of the admissible range where this restriction is infeasible for targets
+        that the full problem reaches). ``condensed_z(w, p)`` maps w to z."""
         d, n, m, N = self.data, self.n, self.m, self.N
         f = d.model.casadi_step()
         w0 = ca.SX.zeros(d.model.d, 1)
-        nh = 2                               # weights of x~0_c and of the toward point
-        w, p = ca.SX.sym("w", nh + N * m), ca.SX.sym("p", self.np_ + 2 * n)
-        x_hat, x0c, x0t = p[:n], p[self.np_:self.np_ + n], p[self.np_ + n:]
-        x0 = x_hat + w[0] * (x0c - x_hat) + w[1] * (x0t - x_hat)
+        nh = 3                               # weights of x~0_c, of the toward point and of the output point
+        w, p = ca.SX.sym("w", nh + N * m), ca.SX.sym("p", self.np_ + 3 * n)
+        x_hat, x0c, x0t, x0y = (p[:n], p[self.np_:self.np_ + n], p[self.np_ + n:self.np_ + 2 * n],
+                                p[self.np_ + 2 * n:])
+        x0 = x_hat + w[0] * (x0c - x_hat) + w[1] * (x0t - x_hat) + w[2] * (x0y - x_hat)
         xs, parts_z = [x0], []
         for k in range(N):
             uk = w[nh + k * m:nh + (k + 1) * m]
@@ -217,6 +223,16 @@ class Fhocp:
         if not den > 0:
             return np.asarray(x_hat, float).copy()
         return x_hat + (1.0 - HULL_MARGIN) * Md / math.sqrt(den)
+
+    def output_point(self, x_hat: np.ndarray, y_goal: float) -> np.ndarray:
+        """The point of the tube ellipsoid around x_hat with the output furthest toward y_goal."""
+        c = np.asarray(self.data.model.C, float)[0]
+        Mc = np.linalg.solve(self.data.P_c_scaled, c)
+        den = float(c @ Mc)
+        sgn = math.copysign(1.0, float(y_goal) - float(c @ x_hat))
+        if not den > 0:
+            return np.asarray(x_hat, float).copy()
+        return x_hat + sgn * (1.0 - HULL_MARGIN) * Mc / math.sqrt(den)
 
     def condense(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
         """w of a plan relative to itself (theta = 1: x~0_c = xs[0]), and its parameter tail."""

@@ -21,6 +21,11 @@ of opt:NMPC for T. One step at x_hat(k):
    ambitious target T_a between T_c and R, at the governor's step length (R itself after a
    new request; doubled after a success, halved after a failure); its result is applied if
    it passes the check, and the target becomes T_a (no cost comparison: the target moved).
+   If it does not, its iterate is governed like C (:meth:`TubeNmpc._salvage`): an iterate
+   that satisfies every row but the terminal one is feasible for any target whose terminal
+   set holds its terminal state, so the target closest to R (beyond T_c) whose X_f holds it
+   is taken, and the iterate is applied for that target if it passes the full check (status
+   ``suboptimal``; no extra solve; ``SALVAGE_REFINE_STEPS`` bisection steps at most).
    Otherwise (T_c = R, or with ``governor_lookahead`` after a failed ambitious solve, then
    with the cost centred at R) the FHOCP for T_c is solved from C and its result is applied
    if it passes the check AND its cost is no larger than C's cost for T_c (Scokaert, Mayne,
@@ -28,8 +33,9 @@ of opt:NMPC for T. One step at x_hat(k):
    44(3), 1999); otherwise C itself is applied (status ``candidate``, certified, not a
    failure). By default a step costs at most one solve.
    Solver: CasADi sqpmethod with the active-set QP solver qrqp, exact Hessian, on the
-   condensed restriction of :meth:`Fhocp.build_condensed` (inputs, and two weights that place
-   x~0 in the triangle of x_hat, C's x~0 and the tube point furthest toward the target, so C
+   condensed restriction of :meth:`Fhocp.build_condensed` (inputs, and three weights that place
+   x~0 in the simplex of x_hat, C's x~0 and the tube points furthest toward the target's state
+   and toward its output, so C
    itself is a feasible point),
    warm-started from C and, for the dual variables, from the last accepted solve;
    ``max_iter`` SQP iterations and ``qp_max_iter`` QP iterations bound the work of a step
@@ -106,6 +112,8 @@ KNOWN_SOLVERS = ("sqp", "ipopt")
 GOVERNOR_MARGIN = 1e-6
 #: bisection steps of the governor between the table's targets (each one equilibrium solve)
 REFINE_STEPS = 5
+#: bisection steps when a rejected solve's iterate is governed (each about 1 ms)
+SALVAGE_REFINE_STEPS = 2
 #: table targets tried for a first plan when the request's auxiliary-law plan fails its check
 COLD_TRIES = 3
 
@@ -189,6 +197,7 @@ class _Solve:
     converged: bool
     attempt: tuple
     lam: tuple | None             # (lam_x, lam_g) of the solve, for the next warm start
+    trial: Plan | None = None     # the re-simulated iterate whether or not it passed (for the governor)
 
 
 class TubeNmpc:
@@ -329,7 +338,7 @@ class TubeNmpc:
         y = self._tab_y
         return np.flatnonzero((y - y0) * (y1 - y0) > 0) if y0 != y1 else np.zeros(0, int)
 
-    def _govern(self, cand: Plan, request: Target) -> Target:
+    def _govern(self, cand: Plan, request: Target, refine_steps: int = REFINE_STEPS) -> Target:
         """Step 2 of the module docstring: the admissible target closest to the request whose
         terminal set holds the candidate's terminal state (the candidate's own target if none)."""
         t, d = cand.target, self.data
@@ -348,9 +357,9 @@ class TubeNmpc:
                 y1 = float(request.y_bar[0])
                 best = ok[int(np.argmin(np.abs(self._tab_y[ok] - y1)))]
                 return self.resolver.table.target(int(self._tab_idx[best]))
-        return self._refine(xN, t, request, idx)
+        return self._refine(xN, t, request, idx, refine_steps)
 
-    def _refine(self, xN: np.ndarray, t: Target, request: Target, idx: np.ndarray) -> Target:
+    def _refine(self, xN: np.ndarray, t: Target, request: Target, idx: np.ndarray, steps: int) -> Target:
         """No table target beyond t holds x~N (near the ends of the admissible interval the
         terminal sets are smaller than the table's spacing): bisect on the output between t
         and the next table target (or the request) with exact equilibria of the resolver."""
@@ -360,7 +369,7 @@ class TubeNmpc:
         if idx.size:
             y1 = float(self._tab_y[idx[int(np.argmin(np.abs(self._tab_y[idx] - y0)))]])
         best, lo, hi = t, 0.0, 1.0
-        for _ in range(REFINE_STEPS):
+        for _ in range(steps):
             a = 0.5 * (lo + hi)
             chk = self.resolver.check([y0 + a * (y1 - y0)])
             tt = chk.target
@@ -404,8 +413,9 @@ class TubeNmpc:
         solver = self._solver(name, cold)
         condensed = name == "sqp"
         if condensed:
-            # x~0 in the triangle (x_hat, x~0 of the guess, the tube point toward the target)
-            p = np.concatenate([p, guess.xs[0], fh.toward_point(x_hat, target.x_bar)])
+            # x~0 in the simplex (x_hat, x~0 of the guess, the tube points toward the target's state and output)
+            p = np.concatenate([p, guess.xs[0], fh.toward_point(x_hat, target.x_bar),
+                                fh.output_point(x_hat, float(target.y_bar[0]))])
         y_t = float(target.y_bar[0])
         if condensed:
             lam = self._lam if self._lam is not None else (0.0, 0.0)
@@ -430,9 +440,25 @@ class TubeNmpc:
             plan = self._resimulate(xs[0], us, target)
         viol, where, cost = self._check(plan, x_hat)
         ok = viol <= self.settings.check_tol
-        lam = (res["lam_x"].copy(), res["lam_g"].copy()) if ok and condensed else None
+        lam = (res["lam_x"].copy(), res["lam_g"].copy()) if condensed else None
         attempt = (name, y_t, str(st.get("return_status", "")), bool(ok), float(viol) if where else 0.0)
-        return _Solve(plan if ok else None, cost, it, bool(st.get("success", False)), attempt, lam)
+        return _Solve(plan if ok else None, cost, it, bool(st.get("success", False)), attempt,
+                      lam if ok else None, plan)
+
+    def _salvage(self, r: _Solve, t_c: Target, request: Target,
+                 x_hat: np.ndarray) -> tuple[Plan, float, tuple | None] | None:
+        """A failed ambitious solve's iterate, governed like the candidate (step 3 of the module
+        docstring): the admissible target closest to the request whose terminal set holds the
+        iterate's terminal state, if that target lies beyond t_c and the iterate passes the full
+        check of opt:NMPC for it. Returns (plan, cost, dual warm start) or None."""
+        if r.trial is None:
+            return None
+        t_s = self._govern(Plan(r.trial.xs, r.trial.us, t_c), request, SALVAGE_REFINE_STEPS)
+        if t_s is t_c:
+            return None
+        plan = Plan(r.trial.xs, r.trial.us, t_s)
+        viol, _, cost = self._check(plan, x_hat)
+        return (plan, cost, r.lam) if viol <= self.settings.check_tol else None
 
     def control(self, x_hat) -> NmpcResult:
         """One step of the tube NMPC at x_hat(k) (normalised); see the module docstring."""
@@ -470,6 +496,14 @@ class TubeNmpc:
                     status = OPTIMAL if r.converged else SUBOPTIMAL
                 else:
                     self._step_len = s.governor_shrink * min(self._step_len, d_a)
+                    got = self._salvage(r, t_c, request, x_hat)
+                    if got is not None:
+                        new, cost, self._lam = got
+                        solver, status = main, SUBOPTIMAL
+                        # the next ambitious step: at least grow x the move just made
+                        d_s = abs(float(new.target.y_bar[0]) - float(t_c.y_bar[0]))
+                        self._step_len = max(self._step_len, s.governor_grow * d_s)
+                        attempts.append((main, float(new.target.y_bar[0]), "governed iterate", True, 0.0))
             if new is None and (not governed or s.governor_lookahead):
                 # governed: the FHOCP for T_c with its cost centred at the request (pushes toward
                 # it; no cost comparison, the target moves); otherwise the plain SMR solve
