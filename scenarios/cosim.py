@@ -298,6 +298,7 @@ if __name__ == "__main__":
     rc = main(sys.argv[1:])
     sys.stdout.flush()
     sys.stderr.flush()
-    # Every FMU is terminated and freed and the result is on disk: skip the interpreter's
-    # teardown, where native libraries the FMUs loaded (CasADi) can crash in their finalisers.
+    # Every FMU is terminated and freed and the result is on disk: skip the process's exit
+    # handlers, where pythonfmu 0.7.0's wrapper reads its freed interpreter state and can abort
+    # the process (docs/fmus.md, "Known issue").
     os._exit(rc)

@@ -24,6 +24,21 @@ pytestmark = pytest.mark.fmu
 ROOT = Path(__file__).resolve().parents[1]
 TS = 15.0
 
+#: How every host below ends once its FMUs are terminated and freed and its result is printed,
+#: as scenarios.cosim does: pythonfmu 0.7.0's wrapper runs a finaliser at process exit
+#: (finalizePythonInterpreter) that reads its interpreter-state object after an earlier exit
+#: handler freed it (valgrind: "Invalid read ... block of size 128 free'd", allocated in
+#: pythonfmu::createInstance). When another exit handler has reused that block, the host aborts
+#: ("corrupted double-linked list", seen in about half of the runs with TubeNmpc.fmu, whose
+#: CasADi/IPOPT libraries allocate at exit). It happens after the last FMI call, in code that is
+#: not ours; docs/fmus.md lists it as a known issue of Python hosts.
+EXIT = r'''
+import os as _os
+sys.stdout.flush()
+sys.stderr.flush()
+_os._exit(0)
+'''
+
 BLOCK = r'''
 import importlib.abc, importlib.machinery, sys
 
@@ -78,7 +93,7 @@ f.freeInstance()
 mods = {n: getattr(m, "__file__", None) for n, m in sys.modules.items() if n.split(".")[0] in ("fmu_controller", "plant_models")}
 print(json.dumps({"trace": trace, "modules": mods, "unz": unz,
                   "loaded": sorted(n for n in ("cvxpy", "clarabel", "scipy") if n in sys.modules)}))
-'''
+''' + EXIT
 
 
 def run_host(fmu, blocked, steps, tmp_path):
@@ -143,7 +158,7 @@ print(json.dumps([m for m in ("fmu_controller.runtime.controller", "plant_models
 for f in loaded:
     f.terminate()
     f.freeInstance()
-'''
+''' + EXIT
 
 
 @pytest.mark.parametrize("order", [("RnnPlant", "PhPlant", "TubeNmpc"), ("PhPlant", "TubeNmpc", "RnnPlant")])
@@ -164,7 +179,7 @@ with slaves((sys.argv[2], {"params": {"u0": 15.55, "noise_amplitude": 0.01, "noi
             (sys.argv[3], {"params": {"y_ref0": 7.0}})) as (p, c):
     trace = jacobi_loop(p, c, 12, lambda k: 7.0 if k < 6 else 7.4)
 print(json.dumps({k: v.tolist() for k, v in trace.items()}))
-'''
+''' + EXIT
 
 
 def test_two_runs_in_separate_processes_are_identical(fmu, tube_nmpc_fmu, tmp_path):
