@@ -1,4 +1,4 @@
-"""The ``rnnmpc`` command line (SPEC §3.1).
+"""The ``rnnmpc`` command line.
 
 Each sub-command lives in its own module of this package exposing ``HELP`` (one line),
 ``add_arguments(parser)`` and ``run(args) -> int``. ``main`` maps the package's typed
