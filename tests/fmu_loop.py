@@ -5,6 +5,7 @@ objects, for comparisons."""
 from __future__ import annotations
 
 import contextlib
+import os
 import shutil
 
 import numpy as np
@@ -131,3 +132,17 @@ def python_loop(controller, plant_step, plant_y, steps: int, refs):
         r = controller.control(refs(k + 1))
         plant_step(u)
     return {k: np.array(v) for k, v in rows.items()}
+
+
+def children() -> list[int]:
+    """PIDs of this process's live (non-zombie) child processes, from /proc."""
+    out = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            with open(f"/proc/{pid}/stat") as fh:
+                stat = fh.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(stat[1]) == os.getpid() and stat[0] != "Z":
+            out.append(int(pid))
+    return out

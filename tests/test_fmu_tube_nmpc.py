@@ -21,7 +21,7 @@ import plant_models  # noqa: F401  (imported before any FMU load, see the module
 from fmu_controller.runtime.controller import ControllerSettings, OutputFeedbackController
 from fmu_controller.runtime.design_data import DEFAULT_DESIGN, load_design_for_runtime
 from fmu_controller.runtime.nmpc import NmpcSettings
-from fmu_loop import CTRL_OUTS, TS, Slave, jacobi_loop, python_loop, slaves
+from fmu_loop import CTRL_OUTS, TS, Slave, children, jacobi_loop, python_loop, slaves
 from plant_models.noise import NoiseSource
 from plant_models.ph_plant import PhPlant as PythonPlant
 from plant_models.ph_plant import PhPlantConfig
@@ -281,19 +281,6 @@ def test_two_instances_with_different_parameters_give_their_solo_traces(tube_nmp
         np.testing.assert_array_equal(np.array(together[tag]["u"]), solo[tag]["u"])
         np.testing.assert_array_equal(np.array(together[tag]["y"]), solo[tag]["y"])
     assert np.max(np.abs(solo["a"]["u"] - solo["b"]["u"])) > 1e-6
-
-
-def children():
-    out = []
-    for pid in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            with open(f"/proc/{pid}/stat") as fh:
-                stat = fh.read().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(stat[1]) == os.getpid() and stat[0] != "Z":
-            out.append(int(pid))
-    return out
 
 
 def test_instances_in_a_row_leave_no_process_and_no_open_file(tube_nmpc_fmu):

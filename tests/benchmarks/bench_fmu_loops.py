@@ -33,7 +33,7 @@ import plant_models  # noqa: E402,F401  (imported before any FMU load)
 from fmu_controller.fmu_catalog import build_all  # noqa: E402
 from fmu_controller.runtime.data import in_ellipsoid  # noqa: E402
 from fmu_controller.runtime.design_data import DEFAULT_DESIGN, load_design_for_runtime  # noqa: E402
-from fmu_loop import TS, Slave, slaves  # noqa: E402
+from fmu_loop import TS, Slave, children, slaves  # noqa: E402
 
 TUBE_TOL = 1e-7  # relative slack of the containment checks (solver tolerances)
 PH_REFS = (7.0, 7.5, 6.8, 7.8, 7.2)  # inside the N = 10 region of the default design
@@ -57,19 +57,6 @@ def timed_loop(plant, ctrl, steps, refs, plant_outs):
         overhead.append(wall - ctrl.get("solve_time_s"))
         plant.f.doStep(t, TS)
     return dict(zip((*plant_outs, *c_names), np.array(rows).T)), overhead
-
-
-def children():
-    out = []
-    for pid in filter(str.isdigit, os.listdir("/proc")):
-        try:
-            with open(f"/proc/{pid}/stat") as fh:
-                stat = fh.read().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(stat[1]) == os.getpid() and stat[0] != "Z":
-            out.append(int(pid))
-    return out
 
 
 def main() -> None:
