@@ -198,6 +198,32 @@ def build_fmu(spec: FmuSpec, out_dir: str | os.PathLike, source_root: str | os.P
     return target
 
 
+def stale_sources(fmu: str | os.PathLike, spec: FmuSpec, source_root: str | os.PathLike = SOURCE_ROOT) -> list[str]:
+    """Project source files whose copy bundled in ``fmu`` (built from ``spec``) differs from the
+    file under ``source_root`` or is gone there; ``[]`` when the FMU runs the current code.
+
+    Only the entry script and the modules of ``spec.packages`` are compared (pythonfmu's own
+    files are not project code). An FMU built before the package was upgraded or edited would
+    otherwise go on running the old runtime without notice."""
+    root = Path(source_root)
+    script_name = Path(spec.script).name
+    stale: list[str] = []
+    with zipfile.ZipFile(fmu) as zf:
+        for name in zf.namelist():
+            if not (name.startswith("resources/") and name.endswith(".py")):
+                continue
+            rel = name[len("resources/"):]
+            if rel == script_name:
+                src = root / spec.script
+            elif Path(rel).parts[0] in spec.packages:
+                src = root / rel
+            else:
+                continue
+            if not src.is_file() or src.read_bytes() != zf.read(name):
+                stale.append(rel)
+    return stale
+
+
 def prepare_out_dir(out_dir: str | os.PathLike) -> Path:
     """Create the output folder if needed; InputError if that is impossible or files cannot be
     written in it."""

@@ -15,7 +15,7 @@ import logging
 import os
 from pathlib import Path
 
-from fmu_controller.fmu_build import FmuSpec, build_fmu, prepare_out_dir
+from fmu_controller.fmu_build import FmuSpec, build_fmu, prepare_out_dir, stale_sources
 from fmu_controller.fmu_design import BUNDLED_DESIGN
 from fmu_controller.runtime.design_data import DEFAULT_DESIGN, load_design_for_runtime
 
@@ -29,9 +29,13 @@ DEFAULT_SAMPLES = 200
 _STATE_OPTIONS = {"needsExecutionTool": "false", "canHandleVariableCommunicationStepSize": "true",
                   "canGetAndSetFMUstate": "true"}
 
+#: entry script of every FMU the project ships, by model identifier (= .fmu file stem)
+ENTRY_SCRIPTS = {"TubeNmpc": "fmu_controller/tubenmpc_fmu.py", "PhPlant": "plant_models/phplant_fmu.py",
+                 "RnnPlant": "plant_models/rnnplant_fmu.py"}
+
 PH_PLANT = FmuSpec(
     model_identifier="PhPlant",
-    script="plant_models/phplant_fmu.py",
+    script=ENTRY_SCRIPTS["PhPlant"],
     start_time=0.0,
     stop_time=DEFAULT_SAMPLES * TS_PH_S,
     step_size=TS_PH_S,
@@ -42,7 +46,7 @@ PH_PLANT = FmuSpec(
 def tube_nmpc_spec(design: str | os.PathLike = DEFAULT_DESIGN) -> FmuSpec:
     """TubeNmpc.fmu carrying ``design`` (checked here: InputError naming the file)."""
     ts = load_design_for_runtime(design).data.model.ts_s
-    return FmuSpec(model_identifier="TubeNmpc", script="fmu_controller/tubenmpc_fmu.py",
+    return FmuSpec(model_identifier="TubeNmpc", script=ENTRY_SCRIPTS["TubeNmpc"],
                    resources={str(BUNDLED_DESIGN): str(design)}, stop_time=DEFAULT_SAMPLES * ts, step_size=ts,
                    options={**_STATE_OPTIONS, "canSerializeFMUstate": "true"})
 
@@ -50,7 +54,7 @@ def tube_nmpc_spec(design: str | os.PathLike = DEFAULT_DESIGN) -> FmuSpec:
 def rnn_plant_spec(design: str | os.PathLike = DEFAULT_DESIGN) -> FmuSpec:
     """RnnPlant.fmu whose plant is the model inside ``design``."""
     ts = load_design_for_runtime(design).data.model.ts_s
-    return FmuSpec(model_identifier="RnnPlant", script="plant_models/rnnplant_fmu.py",
+    return FmuSpec(model_identifier="RnnPlant", script=ENTRY_SCRIPTS["RnnPlant"],
                    resources={str(BUNDLED_DESIGN): str(design)}, stop_time=DEFAULT_SAMPLES * ts, step_size=ts,
                    options={**_STATE_OPTIONS, "canSerializeFMUstate": "false"})
 
@@ -74,3 +78,9 @@ def build_all(out_dir: str | os.PathLike, design: str | os.PathLike | None = Non
         log.info("[%d/%d] building %s.fmu", i, len(specs), spec.model_identifier)
         paths.append(build_fmu(spec, out))
     return paths
+
+
+def stale_fmu_sources(name: str, fmu: str | os.PathLike) -> list[str]:
+    """Project files bundled in the built ``fmu`` of catalogue entry ``name`` that differ from
+    this package's sources (``[]``: the FMU runs the installed code)."""
+    return stale_sources(fmu, FmuSpec(model_identifier=name, script=ENTRY_SCRIPTS[name]))

@@ -4,7 +4,9 @@
   ``build/fmus``); a missing FMU the project ships is built there (``rnnmpc build``). When the
   controller's design (``controller.design``, default the package's design) differs from the
   design inside the built TubeNmpc.fmu / RnnPlant.fmu (``resources/design/design.json``), the
-  FMUs are built for that design into ``<build folder>/design-<hash12>/``. A value ending in
+  FMUs are built for that design into ``<build folder>/design-<hash12>/``. A catalogued FMU
+  whose bundled project code differs from the installed package's (built before an upgrade or
+  an edit) is rebuilt too, so a run never uses stale runtime code. A value ending in
   ``.fmu`` or holding a ``/`` is a path relative to the scenario file and is used as is.
 * Parameters are checked against the modelDescription: the variable exists, is a parameter,
   has the right type and lies in its declared min/max.
@@ -162,7 +164,9 @@ def _read_fmu(role: str, path: Path, source: str) -> FmuRef:
 
 
 def _catalog_names() -> tuple[str, ...]:
-    return ("TubeNmpc", "PhPlant", "RnnPlant")
+    from fmu_controller.fmu_catalog import ENTRY_SCRIPTS
+
+    return tuple(ENTRY_SCRIPTS)
 
 
 def _build(folder: Path, design: Path | None) -> None:
@@ -184,9 +188,18 @@ def _locate(sc: Scenario, role: str, build_dir: Path, design: DesignInfo, defaul
     folder = build_dir if default_design else build_dir / f"design-{design.sha256[:12]}"
     p = folder / f"{text}.fmu"
     carries_design = text in ("TubeNmpc", "RnnPlant")
-    stale = p.is_file() and carries_design and fmu_design_sha256(p) != design.sha256
-    if not p.is_file() or stale:
-        log.info("%s %s", p, "carries another design: rebuilding" if stale else "is missing: building")
+    if not p.is_file():
+        reason = "is missing: building"
+    elif carries_design and fmu_design_sha256(p) != design.sha256:
+        reason = "carries another design: rebuilding"
+    else:
+        from fmu_controller.fmu_catalog import stale_fmu_sources
+
+        changed = stale_fmu_sources(text, p)
+        reason = f"bundles code that differs from the installed package ({', '.join(changed[:3])}" \
+                 f"{', ...' if len(changed) > 3 else ''}): rebuilding" if changed else None
+    if reason is not None:
+        log.info("%s %s", p, reason)
         _build(folder, None if default_design else design.path)
     return p
 

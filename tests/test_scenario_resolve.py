@@ -70,3 +70,36 @@ def test_job_columns_and_profiles(tmp_path, built):
     assert job["disturbance"]["columns"]["q1"] == [16.6, 16.62, 18.1, 16.6]
     assert len(set(job["columns"])) == len(job["columns"])
     json.dumps(job)                                         # travels to the worker as JSON
+
+
+def _with_edited_source(src: Path, dst: Path, entry: str) -> None:
+    """Copy of FMU ``src`` whose bundled copy of ``entry`` has one extra comment line."""
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
+        for info in zin.infolist():
+            data = zin.read(info)
+            if info.filename == entry:
+                data += b"\n# an older build\n"
+            zout.writestr(info, data)
+
+
+def test_fmu_bundling_other_code_is_rebuilt(tmp_path, built, fmu_dir):
+    folder = tmp_path / "fmus"
+    folder.mkdir()
+    for name in ("TubeNmpc", "RnnPlant"):
+        shutil.copy(Path(fmu_dir) / f"{name}.fmu", folder / f"{name}.fmu")
+    _with_edited_source(Path(fmu_dir) / "PhPlant.fmu", folder / "PhPlant.fmu", "resources/plant_models/ph_plant.py")
+    from fmu_controller.fmu_catalog import stale_fmu_sources
+
+    assert stale_fmu_sources("PhPlant", folder / "PhPlant.fmu") == ["plant_models/ph_plant.py"]
+    assert stale_fmu_sources("TubeNmpc", folder / "TubeNmpc.fmu") == []
+    R.resolve(load_scenario(LIBRARY / "ph_tracking.toml"), folder)
+    assert len(built) == 1 and built[0] == (folder, None)
+    assert stale_fmu_sources("PhPlant", folder / "PhPlant.fmu") == []
+
+
+def test_entry_script_is_compared_with_its_source(tmp_path, fmu_dir):
+    from fmu_controller.fmu_catalog import stale_fmu_sources
+
+    edited = tmp_path / "TubeNmpc.fmu"
+    _with_edited_source(Path(fmu_dir) / "TubeNmpc.fmu", edited, "resources/tubenmpc_fmu.py")
+    assert stale_fmu_sources("TubeNmpc", edited) == ["tubenmpc_fmu.py"]
