@@ -22,8 +22,12 @@ Level models (``PhPlantConfig.level``):
 
 Integration is fixed-step RK4 with sub-steps (deterministic; no adaptive error control) and
 zero-order hold on all flows over a step. c is strictly increasing in pH, so the pH is found
-by a bracketed root finder (Brent on [-2, 16], whose ends always bracket the root for
-|Wa4| < 1 M, Wb4 >= 0); there is no unguarded Newton iteration anywhere.
+by a bracketed root finder on [-2, 16], whose ends always bracket the root for |Wa4| < 1 M,
+Wb4 >= 0: Newton steps with the analytic slope dc/dpH, each kept only if it stays inside the
+current bracket (otherwise bisection), the bracket shrinking around the root at every
+iteration, stopping when a step is below ``PH_XTOL``. There is no unguarded Newton iteration.
+(The module needs numpy only: importing scipy.optimize alone costs about 0.5 s, which the
+PhPlant FMU would pay at every instantiation.)
 
 The base flow is saturated to [u_min, u_max] before it enters the tank (actuator limits);
 ``saturate`` is public so callers can report the applied flow.
@@ -35,7 +39,6 @@ from dataclasses import dataclass, fields
 from typing import Literal
 
 import numpy as np
-from scipy.optimize import brentq
 
 from plant_models.errors import PlantInputError, PlantNumericalError
 
@@ -43,6 +46,8 @@ from plant_models.errors import PlantInputError, PlantNumericalError
 PH_BRACKET = (-2.0, 16.0)
 #: absolute pH tolerance of the root finder (the residual is then far below 1e-12).
 PH_XTOL = 1e-13
+#: iteration cap of the root finder (bisection alone would need about 48 for PH_XTOL)
+PH_MAX_ITER = 100
 #: smallest level used in divisions, guards A*h for extreme inputs [cm].
 H_FLOOR = 1e-3
 
@@ -114,8 +119,17 @@ def titration_residual(ph: float, Wa4: float, Wb4: float, cfg: PhPlantConfig) ->
     return Wa4 + 10.0 ** (ph - 14.0) - 10.0 ** (-ph) + Wb4 * carb
 
 
+def titration_slope(ph: float, Wb4: float, cfg: PhPlantConfig) -> float:
+    """dc/dpH of ``titration_residual`` (positive for Wb4 >= 0)."""
+    ln10 = math.log(10.0)
+    a, b = 10.0 ** (ph - cfg.pK2), 10.0 ** (cfg.pK1 - ph)
+    num, den = 1.0 + 2.0 * a, 1.0 + b + a
+    dcarb = ln10 * (2.0 * a * den - num * (a - b)) / (den * den)
+    return ln10 * (10.0 ** (ph - 14.0) + 10.0 ** (-ph)) + Wb4 * dcarb
+
+
 def ph_from_invariants(Wa4: float, Wb4: float, cfg: PhPlantConfig) -> float:
-    """pH of a solution with invariants (Wa4, Wb4), by Brent's method on a valid bracket."""
+    """pH of a solution with invariants (Wa4, Wb4): safeguarded Newton on a valid bracket."""
     if not (math.isfinite(Wa4) and math.isfinite(Wb4)):
         raise PlantNumericalError(f"pH solver: non-finite invariants Wa4={Wa4}, Wb4={Wb4}")
     lo, hi = PH_BRACKET
@@ -126,7 +140,24 @@ def ph_from_invariants(Wa4: float, Wb4: float, cfg: PhPlantConfig) -> float:
             f"pH solver: [{lo}, {hi}] does not bracket the root for Wa4={Wa4:.6g}, Wb4={Wb4:.6g} "
             f"(c={c_lo:.3g}, {c_hi:.3g})"
         )
-    return float(brentq(titration_residual, lo, hi, args=(Wa4, Wb4, cfg), xtol=PH_XTOL, rtol=4 * np.finfo(float).eps))
+    x = 0.5 * (lo + hi)
+    for _ in range(PH_MAX_ITER):
+        c = titration_residual(x, Wa4, Wb4, cfg)
+        if c == 0.0:
+            return x
+        if c < 0.0:
+            lo = x
+        else:
+            hi = x
+        slope = titration_slope(x, Wb4, cfg)
+        x_new = x - c / slope if slope > 0.0 else lo - 1.0
+        if not lo < x_new < hi:
+            x_new = 0.5 * (lo + hi)
+        if abs(x_new - x) <= PH_XTOL or hi - lo <= PH_XTOL:
+            return x_new
+        x = x_new
+    raise PlantNumericalError(f"pH solver: no convergence in {PH_MAX_ITER} iterations for Wa4={Wa4:.6g}, "
+                              f"Wb4={Wb4:.6g} (bracket [{lo:.15g}, {hi:.15g}])")
 
 
 # ---------------------------------------------------------------------------------------

@@ -152,3 +152,29 @@ def test_variable_step_lengths_agree():
     b.step(16.8, 15.0)
     b.step(16.8, 15.0)
     assert np.allclose(a.x, b.x, rtol=0, atol=1e-15)
+
+
+#: both root finders stop within PH_XTOL = 1e-13 of the root; 1e-12 leaves room for either end
+ROOT_TOL = 1e-12
+
+
+def test_root_finder_matches_brent_on_random_invariants():
+    from scipy.optimize import brentq
+
+    from plant_models.ph_plant import PH_BRACKET, titration_slope
+    rng = np.random.default_rng(7)
+    # invariants over and beyond the plant's range (acid- to base-dominated effluents)
+    for Wa4, Wb4 in zip(rng.uniform(-3e-3, 3e-3, 400), rng.uniform(0.0, 3e-3, 400)):
+        ref = brentq(titration_residual, *PH_BRACKET, args=(Wa4, Wb4, CFG), xtol=1e-14, rtol=1e-15)
+        assert abs(ph_from_invariants(Wa4, Wb4, CFG) - ref) < ROOT_TOL
+    # the analytic slope against a central difference (h = 1e-6: truncation ~1e-12 relative)
+    for ph in rng.uniform(-1.0, 15.0, 50):
+        fd = (titration_residual(ph + 1e-6, 1e-4, 5e-4, CFG) - titration_residual(ph - 1e-6, 1e-4, 5e-4, CFG)) / 2e-6
+        assert titration_slope(ph, 5e-4, CFG) == pytest.approx(fd, rel=1e-6)
+
+
+def test_plant_module_does_not_import_scipy():
+    import subprocess
+    import sys
+    code = "import sys, plant_models.ph_plant; sys.exit(1 if 'scipy' in sys.modules else 0)"
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
