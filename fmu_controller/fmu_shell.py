@@ -33,6 +33,9 @@ What the shell guarantees:
 * getters and setters hold only a weak reference to the instance, so the instance is
   released (and ``release()`` runs) as soon as the host frees it, not at some later garbage
   collection.
+* the process can exit normally: pythonfmu 0.7.0 binaries release their interpreter guard
+  twice at exit, which can abort the host after the last FMI call; each instance registers the
+  fix of :mod:`fmu_controller.fmu_exit` for its binary.
 
 :class:`SampleClock` is the sampled-data rule shared by the discrete-time FMUs: doStep(t, h)
 with h = Ts / m for an integer m >= 1, never across a sample instant; inputs are latched at
@@ -50,6 +53,7 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Initial, Fmi2Slave, Fmi2Variab
 from pythonfmu.enums import Fmi2Status
 
 from fmu_controller import __version__
+from fmu_controller.fmu_exit import release_at_exit
 
 #: relative tolerance on communication points and step sizes
 TIME_TOL = 1e-9
@@ -139,6 +143,7 @@ class FmuShell(Fmi2Slave):
     # construction --------------------------------------------------------------------------
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        release_at_exit(self.resources, type(self).__name__)
         self._phase, self._t0, self._t, self._stop, self._fault = "instantiated", 0.0, 0.0, None, None
         self._inputs_set: set[str] = set()
         self.declared: dict[str, Var] = {}

@@ -1,0 +1,68 @@
+"""A Python host that exits normally after using an FMU: pythonfmu 0.7.0 binaries release their
+interpreter guard twice at exit (fmu_controller.fmu_exit); the FMU shell's exit-time release
+must leave valgrind nothing to report in ``finalizePythonInterpreter``.
+
+The control run disables the release in the host (the FMU then uses the host's already
+imported, patched ``fmu_controller.fmu_shell``: pythonfmu shares the host's interpreter) and
+must show the invalid read, so the check can fail. Skipped without valgrind."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from fmu_controller.fmu_exit import binary_path, release_at_exit
+
+pytestmark = pytest.mark.fmu
+
+HOST = r"""
+import shutil, sys
+import fmu_controller.fmu_shell as shell
+if sys.argv[2] == "control":
+    shell.release_at_exit = lambda resources, name: False
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+md = read_model_description(sys.argv[1])
+unz = extract(sys.argv[1])
+f = FMU2Slave(guid=md.guid, unzipDirectory=unz, modelIdentifier=md.coSimulation.modelIdentifier, instanceName="p")
+f.instantiate(loggingOn=False)
+f.setupExperiment(startTime=0.0)
+f.enterInitializationMode()
+f.exitInitializationMode()
+f.doStep(currentCommunicationPoint=0.0, communicationStepSize=15.0)
+f.terminate()
+f.freeInstance()
+shutil.rmtree(unz, ignore_errors=True)
+print("host done")
+"""
+
+
+def _under_valgrind(tmp_path, fmu: str, mode: str) -> subprocess.CompletedProcess:
+    script = tmp_path / "host.py"
+    script.write_text(HOST)
+    return subprocess.run(["valgrind", "--error-exitcode=0", sys.executable, str(script), fmu, mode],
+                          capture_output=True, text=True, env={**os.environ, "PYTHONMALLOC": "malloc"}, timeout=600)
+
+
+@pytest.mark.skipif(shutil.which("valgrind") is None, reason="valgrind is not installed")
+def test_host_exit_reads_no_freed_interpreter_state(tmp_path, fmu):
+    fixed = _under_valgrind(tmp_path, fmu, "fixed")
+    assert fixed.returncode == 0 and "host done" in fixed.stdout, fixed.stderr[-2000:]
+    assert "finalizePythonInterpreter" not in fixed.stderr
+    control = _under_valgrind(tmp_path, fmu, "control")
+    assert "host done" in control.stdout
+    # the defect the release removes: a read of the freed PyState block at exit
+    assert "Invalid read" in control.stderr and "finalizePythonInterpreter" in control.stderr
+
+
+def test_release_needs_a_binary_with_the_function(tmp_path):
+    assert binary_path(tmp_path / "resources", "X").parent.parent == tmp_path / "binaries"
+    assert release_at_exit(None, "X") is False
+    assert release_at_exit(tmp_path / "resources", "X") is False      # no binary: build-time instance
+    lib = binary_path(tmp_path / "resources", "X")
+    lib.parent.mkdir(parents=True)
+    lib.write_bytes(b"not a shared library")
+    assert release_at_exit(tmp_path / "resources", "X") is False      # not loadable: nothing registered
