@@ -60,14 +60,15 @@ def test_rejected_governor_solve_is_salvaged_only_when_certified(data):
     """A governor solve rejected for its ambitious target may still be applied for a nearer
     target whose terminal set holds its terminal state: every such step must pass the numpy
     check of opt:NMPC for the target it reports, and that target must lie between the previous
-    target and the request (RNN as plant, steady state at pH 6.46, request 7.65)."""
+    target and the request (RNN as plant, steady state at pH 6.3, request 8.5: a move out of the
+    low end of the admissible range, where ambitious solves are rejected and salvaged)."""
     nmpc = TubeNmpc(data, NmpcSettings(horizon=10))
     nm, mdl = data.model.normalisation, data.model
-    start = nmpc.resolver.check_physical([6.46]).target
+    start = nmpc.resolver.check_physical([6.3]).target
     nmpc.set_setpoint(start.y_bar)
     x = start.x_bar.copy()
     nmpc.control(x)
-    nmpc.set_setpoint(nm.y_to_model([7.65]))
+    nmpc.set_setpoint(nm.y_to_model([8.5]))
     request, salvaged = nmpc.target, 0
     for _ in range(20):
         before = nmpc.tracked

@@ -65,6 +65,69 @@ def _newton_state(model: RnnModel, u: np.ndarray, x0: np.ndarray, tol: float = 1
     return (x, nr) if nr < 1e-10 else (None, nr)
 
 
+def _step_batch(model: RnnModel, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """x+ = f(x, u), w = 0, for the rows of X (G, n) and U (G, m) at once."""
+    V = X @ model.At.T + U @ model.Bt.T
+    return X @ model.A_x.T + U @ model.B_u.T + model.sigmoid.value(V, np) @ model.B_s.T
+
+
+def equilibria_for_inputs(model: RnnModel, U, X0=None, settle: int = 0, tol: float = 1e-13,
+                          it: int = 60) -> tuple[np.ndarray, np.ndarray]:
+    """Equilibria x = f(x, u) for every row of U (G, m) at once: from X0 (G, n) or (n,) (default
+    0), optionally run ``settle`` model steps at each input first, then the damped Newton of
+    :func:`equilibrium_for_input` on all rows together (the same iteration, step rule and
+    acceptance, vectorised: one batched linear solve per iteration). Returns (X, residual):
+    X (G, n) with NaN rows where Newton did not converge to residual 1e-10, residual (G,) the
+    final max-norm of f(x, u) - x. Where each input has a single equilibrium (a single-valued
+    static map) these are the equilibria :func:`equilibrium_for_input` finds from any start."""
+    U = np.asarray(U, float).reshape(-1, model.m)
+    G, n = U.shape[0], model.n
+    X = np.zeros((G, n)) if X0 is None else np.broadcast_to(np.asarray(X0, float), (G, n)).copy()
+    for _ in range(int(settle)):
+        Xn = _step_batch(model, X, U)
+        if not np.all(np.isfinite(Xn)):
+            X = np.where(np.isfinite(Xn).all(axis=1, keepdims=True), Xn, X)
+            break
+        X = Xn
+    eye = np.eye(n)
+    R = _step_batch(model, X, U) - X
+    nr = np.max(np.abs(R), axis=1)
+    alive = np.isfinite(nr)
+    for _ in range(int(it)):
+        act = np.flatnonzero(alive & (nr >= tol))
+        if act.size == 0:
+            break
+        x, u, r = X[act], U[act], R[act]
+        g = model.sigmoid.derivative(x @ model.At.T + u @ model.Bt.T, np)       # (a, nv)
+        J = model.A_x[None] + np.einsum("ij,aj,jk->aik", model.B_s, g, model.At) - eye[None]
+        try:
+            dx = np.linalg.solve(J, -r[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:
+            dx = np.full_like(x, np.nan)
+            for a in range(act.size):
+                try:
+                    dx[a] = np.linalg.solve(J[a], -r[a])
+                except np.linalg.LinAlgError:
+                    alive[act[a]] = False
+        t = np.ones(act.size)
+        xt, rt = x.copy(), r.copy()
+        pending = np.all(np.isfinite(dx), axis=1)
+        while np.any(pending & (t > 1e-6)):
+            q = np.flatnonzero(pending & (t > 1e-6))
+            xt[q] = x[q] + t[q, None] * dx[q]
+            rt[q] = _step_batch(model, xt[q], u[q]) - xt[q]
+            nt = np.max(np.abs(rt[q]), axis=1)
+            acc = (nt < (1 - 0.25 * t[q]) * nr[act[q]]) | (nt < tol)
+            pending[q[acc]] = False
+            t[q[~acc]] *= 0.5
+        X[act], R[act] = xt, rt
+        nr[act] = np.max(np.abs(rt), axis=1)
+        alive &= np.isfinite(nr)
+    X = X.copy()
+    X[~(alive & (nr < 1e-10))] = np.nan
+    return X, nr
+
+
 def equilibrium_for_input(model: RnnModel, u, x0=None, settle: int = 0) -> Equilibrium:
     """Equilibrium at constant input u (normalised); optionally run ``settle`` steps first."""
     u = np.asarray(u, float).reshape(model.m)

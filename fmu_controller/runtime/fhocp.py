@@ -45,6 +45,31 @@ class Row:
     equality: bool
 
 
+@dataclass(eq=False)
+class Condensed:
+    """The condensed restriction of :meth:`Fhocp.build_condensed`: the NLP in w, its bounds, the
+    map ``z(w, p)`` to the multiple-shooting vector, and the layout of w (``points`` simplex
+    weights, ``free`` whitened tube coordinates, then the inputs)."""
+
+    nlp: dict
+    lbx: np.ndarray
+    ubx: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    z: Buffered | None
+    points: int
+    free: int
+
+    def start(self, us: np.ndarray) -> np.ndarray:
+        """w of a plan relative to itself: all weight on x~0_c (the plan's own x~0), v = 0."""
+        return np.concatenate([[1.0], np.zeros(self.points - 1 + self.free), np.asarray(us, float).ravel()])
+
+    def release(self) -> None:
+        if self.z is not None:
+            self.z.release()
+        self.nlp, self.z = None, None
+
+
 class Fhocp:
     """opt:NMPC for one ControllerData and horizon N (see module docstring)."""
 
@@ -70,17 +95,16 @@ class Fhocp:
         return slice(s, s + self.m)
 
     def pack(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
-        z = np.empty(self.nz)
-        for k in range(self.N):
-            z[self.x_slice(k)], z[self.u_slice(k)] = xs[k], us[k]
-        z[self.x_slice(self.N)] = xs[self.N]
-        return z
+        N = self.N
+        xs, us = np.asarray(xs, float), np.asarray(us, float)
+        return np.concatenate([np.hstack([xs[:N].reshape(N, self.n), us.reshape(N, self.m)]).ravel(),
+                               xs[N].ravel()])
 
     def unpack(self, z) -> tuple[np.ndarray, np.ndarray]:
+        N, n = self.N, self.n
         z = np.asarray(z, float).ravel()
-        xs = np.array([z[self.x_slice(k)] for k in range(self.N + 1)])
-        us = np.array([z[self.u_slice(k)] for k in range(self.N)])
-        return xs, us
+        stages = z[:N * (n + self.m)].reshape(N, n + self.m)
+        return np.vstack([stages[:, :n], z[None, N * (n + self.m):]]), stages[:, n:].copy()
 
     def params(self, x_hat, target: Target, cost_target: Target | None = None) -> np.ndarray:
         """p = [x_hat, x_bar, u_bar, 1/gamma_f, x_c, u_c]: the terminal set of ``target`` and
@@ -160,9 +184,14 @@ class Fhocp:
             lbx[s], ubx[s] = d.u_min_t + b, d.u_max_t - b
             lbx_t[s], ubx_t[s] = d.u_min_t, d.u_max_t
         self.lbx, self.ubx, self.lbx_true, self.ubx_true = lbx, ubx, lbx_t, ubx_t
-        self.condensed_nlp = self.condensed_z = None
+        # constants of the tube points: M^-1 (M = P_c/gamma_c) and the output point's step
+        self._tube_inv = np.linalg.inv(d.P_c_scaled)
+        self._c_out = np.asarray(d.model.C, float)[0]
+        Mc = self._tube_inv @ self._c_out
+        den = float(self._c_out @ Mc)
+        self._output_step = (1.0 - HULL_MARGIN) * Mc / math.sqrt(den) if den > 0 else None
 
-    def build_condensed(self) -> None:
+    def build_condensed(self, points: int = 3, free: bool = False) -> "Condensed":
         """A restriction of the problem for the per-step SQP, condensed (single shooting).
 
         The initial nominal state is confined to the simplex of four points of the tube
@@ -186,65 +215,125 @@ class Fhocp:
         target moves (pH sweep: with x~0 only on the segment to x~0_c 7 of 50 setpoints were
         missed, with the triangle without x~0_y 3, with x~0_y 1; the remaining miss is a move
         to the low end of the admissible range where this restriction is infeasible for targets
-        that the full problem reaches). ``condensed_z(w, p)`` maps w to z."""
+        that the full problem reaches).
+
+        ``points`` sets the number of simplex vertices besides x_hat (x~0_c first; the runtime
+        uses 3 as above, or 1). ``free=True`` adds whitened tube coordinates v (n of them,
+        box |v_i| <= 1): x~0 = x_hat + sum_i w_i (x~0_i - x_hat) + L^-T v with P_c/gamma_c = L L',
+        and the init row returns in whitened form ||L' (x~0 - x_hat)|| <= 1 (the same smoothed
+        norm as the printed row, without the condition number of P_c/gamma_c), so x~0 can be
+        anywhere in the tube; v = 0 and the weight 1 on x~0_c is the candidate again. The box
+        keeps every QP step bounded (without it the first steps, which lack the row's curvature,
+        left the tube). The returned :class:`Condensed` holds the NLP, its bounds and the
+        compiled map ``z(w, p)``."""
         d, n, m, N = self.data, self.n, self.m, self.N
         f = d.model.casadi_step()
         w0 = ca.SX.zeros(d.model.d, 1)
-        nh = 3                               # weights of x~0_c, of the toward point and of the output point
-        w, p = ca.SX.sym("w", nh + N * m), ca.SX.sym("p", self.np_ + 3 * n)
-        x_hat, x0c, x0t, x0y = (p[:n], p[self.np_:self.np_ + n], p[self.np_ + n:self.np_ + 2 * n],
-                                p[self.np_ + 2 * n:])
-        x0 = x_hat + w[0] * (x0c - x_hat) + w[1] * (x0t - x_hat) + w[2] * (x0y - x_hat)
-        xs, parts_z = [x0], []
+        nh = int(points)                     # weights of the tube points (x~0_c first)
+        nv = n if free else 0                # free tube coordinates v: x~0 += L^-T v
+        w, p = ca.SX.sym("w", nh + nv + N * m), ca.SX.sym("p", self.np_ + nh * n)
+        x_hat = p[:n]
+        dsum = ca.SX.zeros(n, 1)
+        for i in range(nh):
+            dsum = dsum + w[i] * (p[self.np_ + i * n:self.np_ + (i + 1) * n] - x_hat)
+        L = np.linalg.cholesky(d.P_c_scaled)          # P_c/gamma_c = L L'
+        if nv:
+            dsum = dsum + ca.mtimes(ca.DM(np.linalg.inv(L.T)), w[nh:nh + nv])
+        xs, parts_z = [x_hat + dsum], []
         for k in range(N):
-            uk = w[nh + k * m:nh + (k + 1) * m]
+            uk = w[nh + nv + k * m:nh + nv + (k + 1) * m]
             parts_z += [xs[-1], uk]
             xs.append(f(xs[-1], uk, w0)[0])
         z = ca.vertcat(*parts_z, xs[-1])
         parts = self._constraints(z, p[:self.np_], lambda x, u: f(x, u, w0)[0], ca)
         keep = [i for i, r in enumerate(self.rows) if not (r.equality or r.name == "init")]
-        g = ca.vertcat(*[parts[i] for i in keep], ca.sum1(w[:nh]))
+        extra, lo_x, hi_x = [ca.sum1(w[:nh])], [-np.inf], [1.0]
+        if nv:  # the init row in whitened coordinates: ||L' (x~0 - x_hat)|| <= 1
+            extra.append(_norm(ca.sumsqr(ca.mtimes(ca.DM(L.T), dsum)), ca))
+            lo_x.append(-np.inf)
+            hi_x.append(1.0 - self.backoff)
+        g = ca.vertcat(*[parts[i] for i in keep], *extra)
         rows = np.concatenate([np.arange(self.rows[i].start, self.rows[i].start + self.rows[i].size) for i in keep])
-        self.condensed_nlp = {"x": w, "p": p, "f": self._cost(z, p[:self.np_], ca), "g": g}
-        self.condensed_lbg = np.concatenate([self.lbg[rows], [-np.inf]])
-        self.condensed_ubg = np.concatenate([self.ubg[rows], [1.0]])
         u_idx = np.concatenate([np.arange(self.u_slice(k).start, self.u_slice(k).stop) for k in range(N)])
-        self.condensed_lbx = np.concatenate([np.zeros(nh), self.lbx[u_idx]])
-        self.condensed_ubx = np.concatenate([np.ones(nh), self.ubx[u_idx]])
-        self._nh = nh
-        self.condensed_z = Buffered(ca.Function("fhocp_condensed_z", [w, p], [z], ["w", "p"], ["z"]))
+        return Condensed(nlp={"x": w, "p": p, "f": self._cost(z, p[:self.np_], ca), "g": g},
+                         lbx=np.concatenate([np.zeros(nh), -np.ones(nv), self.lbx[u_idx]]),
+                         ubx=np.concatenate([np.ones(nh), np.ones(nv), self.ubx[u_idx]]),
+                         lbg=np.concatenate([self.lbg[rows], lo_x]), ubg=np.concatenate([self.ubg[rows], hi_x]),
+                         z=Buffered(ca.Function("fhocp_condensed_z", [w, p], [z], ["w", "p"], ["z"])),
+                         points=nh, free=nv)
 
     def toward_point(self, x_hat: np.ndarray, x_goal: np.ndarray) -> np.ndarray:
         """The point of the tube ellipsoid around x_hat furthest in the direction of x_goal:
         x_hat + M^-1 d / sqrt(d' M^-1 d), d = x_goal - x_hat, M = P_c/gamma_c (slightly inside)."""
         d = np.asarray(x_goal, float) - np.asarray(x_hat, float)
-        Md = np.linalg.solve(self.data.P_c_scaled, d)
+        Md = self._tube_inv @ d
         den = float(d @ Md)
         if not den > 0:
             return np.asarray(x_hat, float).copy()
         return x_hat + (1.0 - HULL_MARGIN) * Md / math.sqrt(den)
 
     def output_point(self, x_hat: np.ndarray, y_goal: float) -> np.ndarray:
-        """The point of the tube ellipsoid around x_hat with the output furthest toward y_goal."""
-        c = np.asarray(self.data.model.C, float)[0]
-        Mc = np.linalg.solve(self.data.P_c_scaled, c)
-        den = float(c @ Mc)
-        sgn = math.copysign(1.0, float(y_goal) - float(c @ x_hat))
-        if not den > 0:
-            return np.asarray(x_hat, float).copy()
-        return x_hat + sgn * (1.0 - HULL_MARGIN) * Mc / math.sqrt(den)
+        """The point of the tube ellipsoid around x_hat with the output furthest toward y_goal:
+        x_hat +- M^-1 c' / sqrt(c M^-1 c'), c = C (slightly inside)."""
+        x_hat = np.asarray(x_hat, float)
+        if self._output_step is None:
+            return x_hat.copy()
+        sgn = math.copysign(1.0, float(y_goal) - float(self._c_out @ x_hat))
+        return x_hat + sgn * self._output_step
 
-    def condense(self, xs: np.ndarray, us: np.ndarray) -> np.ndarray:
-        """w of a plan relative to itself (theta = 1: x~0_c = xs[0]), and its parameter tail."""
-        return np.concatenate([[1.0], np.zeros(self._nh - 1), np.asarray(us, float).ravel()])
+    def nearest_point(self, x_hat: np.ndarray, x_goal: np.ndarray, metric: str = "P_f") -> np.ndarray:
+        """The point of the tube ellipsoid E(M) = {x : (x - x_hat)' M (x - x_hat) <= 1} around x_hat
+        (M = P_c/gamma_c, slightly inside) nearest to x_goal in the metric W (``"P_f"``: the
+        terminal cost's P_f; ``"terminal"``: W = (A_K^N)' P_f A_K^N, the distance after N steps
+        of the linear closed loop A_K = A + B K). x_goal itself when it lies in the tube.
+        A trust-region subproblem: with M = L L' and L^-1 W L^-T = Q diag(lam) Q', the minimiser
+        is x_hat + L^-T Q z, z_i = b_i / (lam_i + mu), b = Q' L^-1 W (x_goal - x_hat), mu >= 0 the
+        root of ||z(mu)|| = 1 (Newton on 1/||z|| - 1, which is concave and increasing in mu, so
+        the iteration from mu = 0 increases monotonically to the root)."""
+        x_hat = np.asarray(x_hat, float)
+        dgoal = np.asarray(x_goal, float) - x_hat
+        LiT, Q, lam, LiW = self._nearest_data(metric)
+        r = 1.0 - HULL_MARGIN
+        if float(dgoal @ self.data.P_c_scaled @ dgoal) <= r * r:
+            return x_hat + dgoal
+        b = Q.T @ (LiW @ dgoal)
+        mu = 0.0
+        for _ in range(NEAREST_ITERS):
+            den = lam + mu
+            z = b / den
+            nz = float(np.linalg.norm(z))
+            if nz <= r * (1.0 + 1e-12):
+                break
+            dn = -float(z @ (z / den)) / nz          # d||z||/dmu
+            mu -= (1.0 / nz - 1.0 / r) / (-dn / (nz * nz))
+        z = b / (lam + mu)
+        nz = float(np.linalg.norm(z))
+        if nz > r:
+            z *= r / nz
+        return x_hat + LiT @ (Q @ z)
+
+    def _nearest_data(self, metric: str):
+        if metric not in self._nearest:
+            d = self.data
+            if metric == "P_f":
+                W = d.P_f
+            elif metric == "terminal":
+                Phi = np.linalg.matrix_power(d.A_K, self.N)
+                W = Phi.T @ d.P_f @ Phi
+            else:
+                raise ValueError(f"nearest_point: metric 'P_f' or 'terminal', got {metric!r}")
+            L = np.linalg.cholesky(d.P_c_scaled)
+            Li = np.linalg.inv(L)
+            lam, Q = np.linalg.eigh(Li @ W @ Li.T)
+            self._nearest[metric] = (Li.T, Q, np.maximum(lam, 1e-14 * max(float(lam.max()), 1e-300)), Li @ W)
+        return self._nearest[metric]
 
     def release(self) -> None:
         """Drop every CasADi object (expressions and Functions); the numpy twin keeps working."""
-        for b in (self._check, self.condensed_z):
+        for b in (self._check,):
             if isinstance(b, Buffered):
                 b.release()
         self.nlp, self.g_function, self.cost_function, self._check = None, None, None, None
-        self.condensed_nlp, self.condensed_z = None, None
 
     # numpy evaluation -------------------------------------------------------------------------
     def g_numpy(self, z, p) -> np.ndarray:
@@ -293,6 +382,7 @@ class Fhocp:
 
 #: the toward point sits this fraction inside the tube ellipsoid
 HULL_MARGIN = 1e-6
+
 
 #: smoothing of the ellipsoid rows written as norms, sqrt(e'Me + ELLIPSOID_EPS^2) <= 1
 ELLIPSOID_EPS = 1e-6

@@ -19,8 +19,18 @@ of opt:NMPC for T. One step at x_hat(k):
    target T_c is certified with C as a feasible plan: the target moves without a solve.
 3. One solve, with a fixed iteration budget. If T_c is not R, the FHOCP is solved once for an
    ambitious target T_a between T_c and R, at the governor's step length (R itself after a
-   new request; doubled after a success, halved after a failure); its result is applied if
-   it passes the check, and the target becomes T_a (no cost comparison: the target moved).
+   new request; ``governor_grow`` = 2 times the step made after a success, ``governor_shrink``
+   = 0.3 times the step tried after a failure: a failed try costs a whole budget and a step,
+   and 0.5 tried too long steps again and again near the ends of the admissible interval);
+   its result is applied if it passes the check, and the target becomes T_a (no cost
+   comparison: the target moved). A short step (at most ``governor_free_step``) is solved on
+   the free-tube restriction (``sqp_free``: x~0 anywhere in the tube) with
+   ``governor_max_iter`` iterations: near the ends of the admissible interval the terminal
+   sets are small, the simplex restriction reaches about half as far per step as the full
+   problem (measured from the states of a move from pH 7.78 to 6.19: 0.03-0.07 pH per step
+   against 0.05-0.13 for IPOPT on the full problem; the free-tube SQP with 30 iterations
+   0.05-0.2), and the free-tube problem, with 8 more variables, is the one worth its price
+   there.
    If it does not, its iterate is governed like C (:meth:`TubeNmpc._salvage`): an iterate
    that satisfies every row but the terminal one is feasible for any target whose terminal
    set holds its terminal state, so the target closest to R (beyond T_c) whose X_f holds it
@@ -32,14 +42,18 @@ of opt:NMPC for T. One step at x_hat(k):
    Rawlings, "Suboptimal model predictive control (feasibility implies stability)", IEEE TAC
    44(3), 1999); otherwise C itself is applied (status ``candidate``, certified, not a
    failure). By default a step costs at most one solve.
-   Solver: CasADi sqpmethod with the active-set QP solver qrqp, exact Hessian, on the
-   condensed restriction of :meth:`Fhocp.build_condensed` (inputs, and three weights that place
-   x~0 in the simplex of x_hat, C's x~0 and the tube points furthest toward the target's state
-   and toward its output, so C
-   itself is a feasible point),
-   warm-started from C and, for the dual variables, from the last accepted solve;
-   ``max_iter`` SQP iterations and ``qp_max_iter`` QP iterations bound the work of a step
-   (iterations, not wall time, so traces are deterministic). No forked process; no problem
+   Solver: CasADi sqpmethod on the condensed restriction of :meth:`Fhocp.build_condensed`
+   (inputs, and three weights that place x~0 in the simplex of x_hat, C's x~0 and the tube
+   points furthest toward the target's state and toward its output, so C itself is a feasible
+   point; the free-tube variant adds whitened tube coordinates), exact Hessian convexified by
+   eigenvalue clipping (``convexify``), QPs by the dense active-set solver DAQP (``qpsol``;
+   about 15 us per QP here, against 0.1-0.7 ms for qrqp, and more solves certified: on 700
+   captured sweep problems 649 against 588), dual tolerance ``sqp_tol_du`` = 1e-4 (the cost
+   gradients are O(10-100); with 1e-8 most steps needed a second iteration that changed
+   nothing measurable: the same setpoints reached in the same number of samples),
+   warm-started from C and, for the dual variables, from the last accepted solve of the same
+   solver; ``max_iter`` (6) SQP iterations and ``qp_max_iter`` QP iterations bound the work
+   of a step (iterations, not wall time, so traces are deterministic). No forked process; no problem
    known infeasible is attempted (an inadmissible target never reaches a solver).
    Without a plan (start, or after an infeasible step) C is the auxiliary-law plan from x_hat
    for R, or else for one of the ``COLD_TRIES`` table targets nearest to C x_hat, the first
@@ -108,6 +122,17 @@ from fmu_controller.runtime.status import (CANDIDATE, FALLBACK, INFEASIBLE, NO_S
 log = logging.getLogger(__name__)
 
 KNOWN_SOLVERS = ("sqp", "ipopt")
+#: solvers of a condensed restriction (Fhocp.build_condensed): the simplex one and the free-tube one
+CONDENSED = ("sqp", "sqp_free")
+#: options of the QP solvers sqpmethod may use (silent, no exceptions: the runtime re-checks anyway)
+QP_OPTIONS = {
+    "qrqp": lambda s: {"print_iter": False, "print_header": False, "print_info": False, "error_on_fail": False,
+                       "max_iter": int(s.qp_max_iter)},
+    "daqp": lambda s: {"error_on_fail": False, "daqp": {"iter_limit": int(s.qp_max_iter)}},
+}
+#: sqpmethod's convexify_strategy values offered ("" = none)
+CONVEXIFY = ("", "eigen-clip", "eigen-reflect", "regularize")
+
 #: relative margin kept inside a terminal set when the governor certifies a target with C
 GOVERNOR_MARGIN = 1e-6
 #: bisection steps of the governor between the table's targets (each one equilibrium solve)
@@ -126,8 +151,8 @@ class ControllerClosed(RuntimeFailure):
 class NmpcSettings:
     horizon: int = 10
     solvers: tuple = ("sqp", "ipopt")  # first: every step (budget); the rest only without a certified plan
-    max_iter: int = 10               # SQP iterations per solve (the budget of a step)
-    qp_max_iter: int = 50            # active-set iterations per QP (qrqp)
+    max_iter: int = 6                # SQP iterations per solve (the budget of a step)
+    qp_max_iter: int = 50            # active-set iterations per QP
     cold_max_iter: int = 300         # IPOPT iterations (cold starts, feasible_at)
     tol: float = 1e-7                # IPOPT tolerance
     backoff: float = 1e-6
@@ -135,11 +160,21 @@ class NmpcSettings:
     check_evaluator: str = "casadi"  # acceptance check: compiled g ("casadi") or the numpy twin
     governor: bool = True            # move the tracked target toward an unreachable request
     governor_grow: float = 2.0       # ambitious step length after a success: this times the step made
-    governor_shrink: float = 0.5     # ... after a failure: this times the step tried
+    governor_shrink: float = 0.3     # ... after a failure: this times the step tried
     governor_lookahead: bool = False  # after a failed ambitious solve, solve for T_c with the request's cost
+    governor_free_tube: bool = True   # a short ambitious step is solved with x~0 free in the tube ("sqp_free")
+    governor_free_step: float = 0.1   # ... when the governor's step length is at most this (normalised output)
+    governor_max_iter: int = 15       # SQP iterations of that solve
+    sqp_tol_du: float = 1e-4          # sqpmethod's dual tolerance (the cost gradients are O(10..100))
+    qpsol: str = "daqp"               # QP solver of sqpmethod (QP_OPTIONS)
+    convexify: str = "eigen-clip"     # sqpmethod convexify_strategy ("" = exact Hessian as it is)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "solvers", tuple(self.solvers))
+        if self.qpsol not in QP_OPTIONS:
+            raise InputError(f"nmpc.qpsol: {self.qpsol!r}; known: {list(QP_OPTIONS)}")
+        if self.convexify not in CONVEXIFY:
+            raise InputError(f"nmpc.convexify: {self.convexify!r}; known: {list(CONVEXIFY)}")
         if self.check_evaluator not in ("casadi", "numpy"):
             raise InputError(f"nmpc.check_evaluator: 'casadi' or 'numpy', got {self.check_evaluator!r}")
         if int(self.horizon) < 1:
@@ -149,11 +184,11 @@ class NmpcSettings:
             raise InputError(f"nmpc.solvers: {list(self.solvers)}; known: {list(KNOWN_SOLVERS)} (each once)")
         if not (float(self.governor_grow) >= 1.0 and 0.0 < float(self.governor_shrink) < 1.0):
             raise InputError("nmpc.governor_grow must be >= 1 and nmpc.governor_shrink in (0, 1)")
-        for name in ("tol", "backoff", "check_tol"):
+        for name in ("tol", "backoff", "check_tol", "sqp_tol_du"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"nmpc.{name}: must be finite and >= 0")
-        for name in ("max_iter", "qp_max_iter", "cold_max_iter"):
+        for name in ("max_iter", "qp_max_iter", "cold_max_iter", "governor_max_iter"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"nmpc.{name}: must be >= 1")
 
@@ -211,8 +246,11 @@ class TubeNmpc:
         self.resolver = resolver or SetpointResolver(data)
         t0 = time.perf_counter()
         self._solvers: dict = {}
+        self._condensed: dict = {}
         for name in s.solvers:
             self._solvers[name] = self._build(name, s.max_iter)
+        if s.governor and s.governor_free_tube and s.solvers[0] == "sqp":
+            self._solvers["sqp_free"] = self._build("sqp_free", s.governor_max_iter)
         self._cold = None            # IPOPT with cold_max_iter, built on first need
         self._table_arrays()
         self.build_seconds = time.perf_counter() - t0
@@ -221,7 +259,7 @@ class TubeNmpc:
         self.setpoint_status = "none"
         self.setpoint_message = ""
         self.plan: Plan | None = None
-        self._lam: tuple | None = None           # dual warm start
+        self._lams: dict = {}                    # dual warm start per condensed solver
         self._step_len = math.inf                # governor's ambitious step (normalised output)
         self.failures = 0            # steps on an uncertified fallback plan
         self.infeasible_steps = 0    # steps without any plan (static law used)
@@ -232,18 +270,20 @@ class TubeNmpc:
     def _build(self, name: str, max_iter: int) -> Buffered:
         """An nlpsol of the FHOCP with its constant bounds bound once (fastcall.Buffered)."""
         s, fh = self.settings, self.fhocp
-        if name == "sqp":
-            opts = {"qpsol": "qrqp", "max_iter": int(max_iter), "print_header": False, "print_iteration": False,
+        if name in CONDENSED:
+            opts = {"qpsol": s.qpsol, "max_iter": int(max_iter), "print_header": False, "print_iteration": False,
                     "print_status": False, "print_time": False, "error_on_fail": False,
-                    "tol_pr": 1e-9, "tol_du": 1e-8,
-                    "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                                      "error_on_fail": False, "max_iter": int(s.qp_max_iter)}}
-            if fh.condensed_nlp is None:
-                fh.build_condensed()
-            sol = Buffered(ca.nlpsol("fhocp_sqp", "sqpmethod", fh.condensed_nlp, opts))
-            for k, v in (("lbx", fh.condensed_lbx), ("ubx", fh.condensed_ubx), ("lbg", fh.condensed_lbg),
-                         ("ubg", fh.condensed_ubg)):
-                sol.inputs[k][...] = v
+                    "tol_pr": 1e-9, "tol_du": float(s.sqp_tol_du), "qpsol_options": QP_OPTIONS[s.qpsol](s)}
+            if s.convexify:
+                opts["convexify_strategy"] = s.convexify
+            if name == "sqp":
+                cond = fh.build_condensed(3)
+            else:
+                cond = fh.build_condensed(1, True)
+            self._condensed[name] = cond
+            sol = Buffered(ca.nlpsol(f"fhocp_{name}", "sqpmethod", cond.nlp, opts))
+            for k in ("lbx", "ubx", "lbg", "ubg"):
+                sol.inputs[k][...] = getattr(cond, k)
             return sol
         opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iter),
                                                "tol": float(s.tol)}}
@@ -277,7 +317,7 @@ class TubeNmpc:
 
     def reset(self) -> None:
         """Forget the plan (the next step starts cold)."""
-        self.plan, self._lam = None, None
+        self.plan, self._lams = None, {}
 
     @property
     def tracked(self) -> Target | None:
@@ -411,29 +451,36 @@ class TubeNmpc:
         fh, target = self.fhocp, guess.target
         p = fh.params(x_hat, target, cost_target)
         solver = self._solver(name, cold)
-        condensed = name == "sqp"
+        condensed = name in CONDENSED
         if condensed:
             # x~0 in the simplex (x_hat, x~0 of the guess, the tube points toward the target's state and output)
-            p = np.concatenate([p, guess.xs[0], fh.toward_point(x_hat, target.x_bar),
-                                fh.output_point(x_hat, float(target.y_bar[0]))])
+            kinds = ("candidate", "toward", "output") if name == "sqp" else ("candidate",)
+            p = np.concatenate([p] + [self._tube_point(kind, x_hat, guess) for kind in kinds])
+            cond = self._condensed[name]
         y_t = float(target.y_bar[0])
         if condensed:
-            lam = self._lam if self._lam is not None else (0.0, 0.0)
-            args = dict(x0=fh.condense(guess.xs, guess.us), lam_x0=lam[0], lam_g0=lam[1])
+            lam = self._lams.get(name, (0.0, 0.0))
+            args = dict(x0=cond.start(guess.us), lam_x0=lam[0], lam_g0=lam[1])
         else:
             args = dict(x0=fh.pack(guess.xs, guess.us), lam_x0=0.0, lam_g0=0.0)
         try:
             res = solver(p=p, **args)
         except RuntimeError as exc:  # evaluation error inside the solver
             return _Solve(None, math.nan, 0, False, (name, y_t, f"error: {exc}", False, math.inf), None)
-        st = solver.stats()
+        try:
+            st = solver.stats()
+        except RuntimeError as exc:
+            # CasADi 3.8 sqpmethod + daqp: stats() can fail to name a QP exit status; the result
+            # is still a point of the restriction, and the check below decides as always
+            log.debug("solver %s: stats unavailable (%s)", name, exc)
+            st = {"return_status": "stats unavailable", "success": False}
         it = int(st.get("iter_count", 0) or 0)
         w = res["x"].copy()
         if not np.all(np.isfinite(w)):
             return _Solve(None, math.nan, it, False, (name, y_t, "non-finite result", False, math.inf), None)
         if condensed:
             # the compiled single-shooting trajectory is the model's simulation of the inputs
-            xs, us = fh.unpack(fh.condensed_z(w=w, p=p)["z"])
+            xs, us = fh.unpack(cond.z(w=w, p=p)["z"])
             plan = Plan(xs, us, target)
         else:
             xs, us = fh.unpack(w)
@@ -444,6 +491,22 @@ class TubeNmpc:
         attempt = (name, y_t, str(st.get("return_status", "")), bool(ok), float(viol) if where else 0.0)
         return _Solve(plan if ok else None, cost, it, bool(st.get("success", False)), attempt,
                       lam if ok else None, plan)
+
+    def _set_lam(self, name: str, lam: tuple | None) -> None:
+        """Keep (or, with None, forget) the dual warm start of a condensed solver."""
+        if lam is None:
+            self._lams.pop(name, None)
+        elif name in CONDENSED:
+            self._lams[name] = lam
+
+    def _tube_point(self, kind: str, x_hat: np.ndarray, guess: Plan) -> np.ndarray:
+        """A vertex of x~0's simplex in the condensed SQP (Fhocp.build_condensed)."""
+        fh, t = self.fhocp, guess.target
+        if kind == "candidate":
+            return guess.xs[0]
+        if kind == "toward":
+            return fh.toward_point(x_hat, t.x_bar)
+        return fh.output_point(x_hat, float(t.y_bar[0]))
 
     def _salvage(self, r: _Solve, t_c: Target, request: Target,
                  x_hat: np.ndarray) -> tuple[Plan, float, tuple | None] | None:
@@ -476,34 +539,39 @@ class TubeNmpc:
         attempts, iters, solver, message = [], 0, "", ""
         new, status, cost = None, "", math.nan
         cand = self.shifted(self.plan) if self.plan is not None else self._cold_candidate(x_hat, request)
-        c_viol, c_where, _ = self._check(cand, x_hat)
+        c_viol, c_where, c_cost = self._check(cand, x_hat)
         certified = c_viol <= s.check_tol
         if certified:
             t_c = self._govern(cand, request) if s.governor else cand.target
-            cand = Plan(cand.xs, cand.us, t_c)
-            c_cost = self._check(cand, x_hat)[2]
+            if t_c is not cand.target:   # the cost depends on the target (the check does not, but the terminal row)
+                cand = Plan(cand.xs, cand.us, t_c)
+                c_cost = self._check(cand, x_hat)[2]
             main = s.solvers[0]
             governed = s.governor and t_c is not request
             if governed:
                 t_a = self._ambitious(t_c, request)
-                r = self._solve(main, x_hat, Plan(cand.xs, cand.us, t_a))
+                gname = "sqp_free" if ("sqp_free" in self._solvers and self._step_len <= s.governor_free_step) \
+                    else main
+                r = self._solve(gname, x_hat, Plan(cand.xs, cand.us, t_a))
                 attempts.append(r.attempt)
                 iters += r.iterations
                 d_a = abs(float(t_a.y_bar[0]) - float(t_c.y_bar[0]))
                 if r.plan is not None:
                     self._step_len = s.governor_grow * d_a
-                    new, cost, solver, self._lam = r.plan, r.cost, main, r.lam
+                    new, cost, solver = r.plan, r.cost, gname
+                    self._set_lam(gname, r.lam)
                     status = OPTIMAL if r.converged else SUBOPTIMAL
                 else:
                     self._step_len = s.governor_shrink * min(self._step_len, d_a)
                     got = self._salvage(r, t_c, request, x_hat)
                     if got is not None:
-                        new, cost, self._lam = got
-                        solver, status = main, SUBOPTIMAL
+                        new, cost, lam = got
+                        self._set_lam(gname, lam)
+                        solver, status = gname, SUBOPTIMAL
                         # the next ambitious step: at least grow x the move just made
                         d_s = abs(float(new.target.y_bar[0]) - float(t_c.y_bar[0]))
                         self._step_len = max(self._step_len, s.governor_grow * d_s)
-                        attempts.append((main, float(new.target.y_bar[0]), "governed iterate", True, 0.0))
+                        attempts.append((gname, float(new.target.y_bar[0]), "governed iterate", True, 0.0))
             if new is None and (not governed or s.governor_lookahead):
                 # governed: the FHOCP for T_c with its cost centred at the request (pushes toward
                 # it; no cost comparison, the target moves); otherwise the plain SMR solve
@@ -511,7 +579,8 @@ class TubeNmpc:
                 attempts.append(r.attempt)
                 iters += r.iterations
                 if r.plan is not None and (governed or r.cost <= c_cost):
-                    new, cost, solver, self._lam = r.plan, r.cost, main, r.lam
+                    new, cost, solver = r.plan, r.cost, main
+                    self._set_lam(main, r.lam)
                     status = OPTIMAL if r.converged else SUBOPTIMAL
             if new is None:
                 new, cost, status = cand, c_cost, CANDIDATE
@@ -521,7 +590,8 @@ class TubeNmpc:
                 attempts.append(r.attempt)
                 iters += r.iterations
                 if r.plan is not None:
-                    new, cost, solver, self._lam = r.plan, r.cost, name, r.lam
+                    new, cost, solver = r.plan, r.cost, name
+                    self._set_lam(name, r.lam)
                     status = OPTIMAL if r.converged else SUBOPTIMAL
                     break
             if new is None and self.plan is not None:
@@ -566,7 +636,7 @@ class TubeNmpc:
         t, pl = self.target, self.plan
         plan = None if pl is None else {"xs": encode_array(pl.xs), "us": encode_array(pl.us),
                                         "target": pl.target.to_state()}
-        lam = None if self._lam is None else [encode_array(self._lam[0]), encode_array(self._lam[1])]
+        lam = {k: [encode_array(v[0]), encode_array(v[1])] for k, v in sorted(self._lams.items())}
         return {"target": None if t is None else t.to_state(), "plan": plan, "lam": lam,
                 "step_len": encode_float(self._step_len),
                 "setpoint_status": self.setpoint_status, "setpoint_message": self.setpoint_message,
@@ -584,18 +654,20 @@ class TubeNmpc:
                 self._restore_target(pd["target"], "nmpc.plan.target")
             plan = Plan(decode_array(pd["xs"], (fh.N + 1, data.model.n), "nmpc.plan.xs"),
                         decode_array(pd["us"], (fh.N, data.model.m), "nmpc.plan.us"), pt)
-        lam = None
-        if d["lam"] is not None:
-            if not (isinstance(d["lam"], list) and len(d["lam"]) == 2):
-                raise InputError("nmpc.lam: expected [lam_x, lam_g]")
-            sqp = self._solvers.get("sqp")
-            if sqp is None:
-                raise InputError("nmpc.lam: this controller has no SQP solver")
-            lam = (decode_array(d["lam"][0], sqp.inputs["lam_x0"].shape, "nmpc.lam"),
-                   decode_array(d["lam"][1], sqp.inputs["lam_g0"].shape, "nmpc.lam"))
+        lams = {}
+        if not isinstance(d["lam"], dict):
+            raise InputError("nmpc.lam: expected {solver: [lam_x, lam_g]}")
+        for name, v in d["lam"].items():
+            sol = self._solvers.get(name) if name in CONDENSED else None
+            if sol is None:
+                raise InputError(f"nmpc.lam: this controller has no condensed solver {name!r}")
+            if not (isinstance(v, list) and len(v) == 2):
+                raise InputError(f"nmpc.lam.{name}: expected [lam_x, lam_g]")
+            lams[name] = (decode_array(v[0], sol.inputs["lam_x0"].shape, f"nmpc.lam.{name}"),
+                          decode_array(v[1], sol.inputs["lam_g0"].shape, f"nmpc.lam.{name}"))
         step_len = decode_float(d["step_len"], "nmpc.step_len")
         counters = require(d["counters"], self._COUNTERS, "nmpc.counters")
-        self.target, self.plan, self._lam, self._step_len = target, plan, lam, step_len
+        self.target, self.plan, self._lams, self._step_len = target, plan, lams, step_len
         self.setpoint_status, self.setpoint_message = str(d["setpoint_status"]), str(d["setpoint_message"])
         for k in self._COUNTERS:
             setattr(self, k, int(counters[k]))
@@ -628,6 +700,9 @@ class TubeNmpc:
                 b.release()
         self._solvers = {}
         self._cold = None
+        for c in self._condensed.values():
+            c.release()
+        self._condensed = {}
         if self.fhocp is not None:
             self.fhocp.release()
         self.fhocp = None

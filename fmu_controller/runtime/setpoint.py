@@ -14,9 +14,14 @@ y_bar iff y_bar lies in ``data.static_y_certified``. Nothing here raises for a b
 :class:`SetpointCheck` carries the verdict and the reason.
 
 Equilibria come from a table computed once per design (:class:`EquilibriumTable`): the
-equilibria x_bar(u) on a uniform grid of the tightened input interval, found by Newton's
-method continued from grid point to grid point (the first one after settling the model), so
-the whole table costs a few hundred small Newton solves. A setpoint is bracketed on the
+equilibria x_bar(u) on a uniform grid of the tightened input interval, found for all grid
+inputs at once (fmu_controller.rnn.equilibrium.equilibria_for_inputs: one batched damped
+Newton from the model's state settled at the first grid input; an input where it does not
+converge is settled from x = 0 and retried), with gamma_f for all of them in one
+vectorised evaluation (fmu_controller.runtime.terminal.gamma_f_batch): a few milliseconds
+for the default 301 points. On a single-valued static map (one equilibrium per input) these
+are the equilibria that Newton continued from grid point to grid point finds (earlier
+versions did that, about 0.25 s per table); a test compares the two to a named tolerance. A setpoint is bracketed on the
 table's static map u -> y (first crossing, as a sweep of the static map would find it) and
 polished by Newton on the n + 1 equations x = f(x, u), C x = y_bar from the linear
 interpolation of its bracket: a few milliseconds per new setpoint, deterministic. The table
@@ -31,13 +36,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from fmu_controller.errors import InputError
-from fmu_controller.rnn.equilibrium import equilibrium_for_input
+from fmu_controller.rnn.equilibrium import equilibria_for_inputs
 from fmu_controller.runtime.data import ControllerData
 from fmu_controller.runtime.state import decode_array, decode_float, encode_array, encode_float, require
-from fmu_controller.runtime.terminal import gamma_f as terminal_gamma
+from fmu_controller.runtime.terminal import gamma_f as terminal_gamma, gamma_f_batch
 
 #: a terminal set with gamma_f below this is treated as empty
 GAMMA_F_MIN = 1e-12
+#: model steps from x = 0 that settle the table's common Newton start (and any retried input)
+TABLE_SETTLE = 400
 
 
 @dataclass(frozen=True, eq=False)
@@ -88,22 +95,20 @@ class EquilibriumTable:
             raise InputError("setpoints: only square SISO models (m = p = 1) are supported")
         self.data = data
         self.u = np.linspace(float(data.u_min_t[0]), float(data.u_max_t[0]), int(points))
-        X = np.full((self.u.size, mdl.n), np.nan)
-        x = None
-        for i, u in enumerate(self.u):
-            try:
-                eq = equilibrium_for_input(mdl, [u], x, settle=400 if x is None else 0)
-            except InputError:
-                x = None
-                continue
-            X[i], x = eq.x, eq.x
+        U = self.u[:, None]
+        # one start for every grid input: the model settled at the first one (as a plant would)
+        x0, _ = equilibria_for_inputs(mdl, U[:1], settle=TABLE_SETTLE)
+        X, _ = equilibria_for_inputs(mdl, U, np.nan_to_num(x0[0], nan=0.0))
+        miss = np.flatnonzero(~np.all(np.isfinite(X), axis=1))
+        if miss.size:  # settle those inputs from x = 0 and try again
+            X[miss], _ = equilibria_for_inputs(mdl, U[miss], settle=TABLE_SETTLE)
         self.x = X
         self.y = X @ mdl.C[0]
         self.v = X @ mdl.At.T + self.u[:, None] @ mdl.Bt.T
-        tg = [terminal_gamma(data, X[i], self.u[i:i + 1]) if np.all(np.isfinite(X[i])) else None
-              for i in range(self.u.size)]
-        self.gamma_f = np.array([t.gamma_f if t is not None and t.ok else 0.0 for t in tg])
-        self._binding = [t.binding if t is not None else "none" for t in tg]
+        gf, binding, ok = gamma_f_batch(data, X, self.u[:, None])
+        finite = np.all(np.isfinite(X), axis=1)
+        self.gamma_f = np.where(finite & ok, gf, 0.0)
+        self._binding = [b if f else "none" for b, f in zip(binding, finite)]
         inside = (self.y > data.y_min_t[0]) & (self.y < data.y_max_t[0]) & \
             (self.u > data.u_min_t[0]) & (self.u < data.u_max_t[0]) & \
             np.all(np.abs(self.v) <= data.v_bar_nominal, axis=1)
@@ -126,15 +131,16 @@ class EquilibriumTable:
         """(x_bar, u_bar) with C x_bar = y_bar and u_bar in the table's input interval, or a
         reason string when there is none."""
         y = self.y
-        for i in range(y.size - 1):
+        with np.errstate(invalid="ignore"):
+            brackets = np.flatnonzero((y[:-1] - y_bar) * (y[1:] - y_bar) <= 0)   # NaN rows never bracket
+        for i in brackets:
             a, b = y[i], y[i + 1]
-            if np.isfinite(a) and np.isfinite(b) and (a - y_bar) * (b - y_bar) <= 0:
-                t = 0.5 if a == b else (y_bar - a) / (b - a)
-                z = np.concatenate([self.x[i] + t * (self.x[i + 1] - self.x[i]),
-                                    [self.u[i] + t * (self.u[i + 1] - self.u[i])]])
-                z = _newton_output(self.data.model, z, y_bar)
-                if z is not None and self.u[0] - 1e-9 <= z[-1] <= self.u[-1] + 1e-9:
-                    return z[:-1], z[-1:]
+            t = 0.5 if a == b else (y_bar - a) / (b - a)
+            z = np.concatenate([self.x[i] + t * (self.x[i + 1] - self.x[i]),
+                                [self.u[i] + t * (self.u[i + 1] - self.u[i])]])
+            z = _newton_output(self.data.model, z, y_bar)
+            if z is not None and self.u[0] - 1e-9 <= z[-1] <= self.u[-1] + 1e-9:
+                return z[:-1], z[-1:]
         fin = y[np.isfinite(y)]
         span = f"[{fin.min():.4g}, {fin.max():.4g}]" if fin.size else "(none found)"
         return None, (f"no equilibrium with output {y_bar:.6g} (normalised) for inputs in "

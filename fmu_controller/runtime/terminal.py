@@ -39,24 +39,34 @@ class TerminalGamma:
     ok: bool                # every b_r > 0
 
 
-def terminal_rows(data: ControllerData, x_bar: np.ndarray, u_bar: np.ndarray) -> list[tuple[str, np.ndarray, float]]:
-    """The rows (name, g, b) of opt:terminal_ingredients for the setpoint (x_bar, u_bar)."""
+def row_set(data: ControllerData, X: np.ndarray, U: np.ndarray) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """The rows of opt:terminal_ingredients for G setpoints at once: (names, g (R, n), b (G, R))
+    for the equilibria in the rows of X (G, n) and U (G, m). g does not depend on the setpoint."""
     mdl = data.model
-    x_bar, u_bar = np.asarray(x_bar, float).ravel(), np.asarray(u_bar, float).ravel()
-    vs = mdl.At @ x_bar + mdl.Bt @ u_bar
-    y = mdl.C @ x_bar
-    rows: list[tuple[str, np.ndarray, float]] = []
+    X, U = np.atleast_2d(np.asarray(X, float)), np.atleast_2d(np.asarray(U, float))
+    Vs, Y = X @ mdl.At.T + U @ mdl.Bt.T, X @ mdl.C.T
+    names, gs, bs = [], [], []
     for j in range(mdl.p):
-        rows.append((f"output_upper[{j}]", mdl.C[j], float(data.y_max_t[j] - y[j])))
-        rows.append((f"output_lower[{j}]", -mdl.C[j], float(y[j] - data.y_min_t[j])))
+        names += [f"output_upper[{j}]", f"output_lower[{j}]"]
+        gs += [mdl.C[j], -mdl.C[j]]
+        bs += [data.y_max_t[j] - Y[:, j], Y[:, j] - data.y_min_t[j]]
     for j in range(mdl.m):
-        rows.append((f"input_upper[{j}]", data.K[j], float(data.u_max_t[j] - u_bar[j])))
-        rows.append((f"input_lower[{j}]", -data.K[j], float(u_bar[j] - data.u_min_t[j])))
+        names += [f"input_upper[{j}]", f"input_lower[{j}]"]
+        gs += [data.K[j], -data.K[j]]
+        bs += [data.u_max_t[j] - U[:, j], U[:, j] - data.u_min_t[j]]
     for i in range(mdl.nv):
         for tag, lim in (("locality_nominal", data.v_bar_nominal[i]), ("locality_hf", data.v_bar_f[i])):
             if math.isfinite(lim):
-                rows.append((f"{tag}[{i}]", data.At_K[i], float(lim - abs(vs[i]))))
-    return rows
+                names.append(f"{tag}[{i}]")
+                gs.append(data.At_K[i])
+                bs.append(lim - np.abs(Vs[:, i]))
+    return names, np.array(gs, float).reshape(len(names), mdl.n), np.array(bs, float).reshape(len(names), -1).T
+
+
+def terminal_rows(data: ControllerData, x_bar: np.ndarray, u_bar: np.ndarray) -> list[tuple[str, np.ndarray, float]]:
+    """The rows (name, g, b) of opt:terminal_ingredients for the setpoint (x_bar, u_bar)."""
+    names, g, b = row_set(data, np.asarray(x_bar, float).ravel(), np.asarray(u_bar, float).ravel())
+    return [(name, g[r], float(b[0, r])) for r, name in enumerate(names)]
 
 
 def closed_form_gamma(rows, P_f: np.ndarray) -> TerminalGamma:
@@ -75,3 +85,29 @@ def closed_form_gamma(rows, P_f: np.ndarray) -> TerminalGamma:
 def gamma_f(data: ControllerData, x_bar: np.ndarray, u_bar: np.ndarray) -> TerminalGamma:
     """gamma_f(x_bar, u_bar) in closed form (module docstring)."""
     return closed_form_gamma(terminal_rows(data, x_bar, u_bar), data.P_f)
+
+
+def gamma_f_batch(data: ControllerData, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """:func:`gamma_f` for the equilibria in the rows of X (G, n), U (G, m) at once, the same
+    rule vectorised: (gamma_f (G,), binding row names, ok (G,)). A row with NaN entries is not
+    ok (gamma_f 0, binding its first row)."""
+    names, g, b = row_set(data, X, U)
+    den = np.einsum("ri,ri->r", g, np.linalg.solve(data.P_f, g.T).T) if names else np.zeros(0)
+    G = b.shape[0]
+    gamma, binding = np.full(G, math.inf), ["none"] * G
+    if not names:
+        return gamma, binding, np.ones(G, bool)
+    positive = b > 0                                   # NaN counts as not positive, as in the loop
+    ok = np.all(positive, axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(den[None, :] > 0, b * b / den[None, :], math.inf)
+    ratio[~positive] = math.inf
+    first = np.argmin(ratio, axis=1)                   # the first row attaining the minimum, as the loop
+    best = ratio[np.arange(G), first]
+    bad = np.argmin(positive, axis=1)                  # the first row that is not positive
+    for i in range(G):
+        if not ok[i]:
+            gamma[i], binding[i] = 0.0, names[int(bad[i])]
+        elif math.isfinite(best[i]):
+            gamma[i], binding[i] = float(best[i]), names[int(first[i])]
+    return gamma, binding, ok

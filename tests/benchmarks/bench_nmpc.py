@@ -1,5 +1,6 @@
-"""NMPC benchmark: ours (SX nlpsol, FATROP then IPOPT) vs plain Opti + IPOPT (opti.solve() each
-step) on the same FHOCP instances in one closed-loop run (fmu_controller.analysis.nmpc_bench).
+"""NMPC benchmark: ours (governor, budgeted SQP on the condensed FHOCP, certified candidate) vs
+plain Opti + IPOPT (opti.solve() each step) on the same FHOCP instances in one closed-loop run
+(fmu_controller.analysis.nmpc_bench).
 
 Data, first available: the design artefact's ``controller_data`` (fmu_controller/artefacts/
 ph_design.json, certified), else a hand-made UNCERTIFIED ControllerData on the identified model
@@ -58,11 +59,11 @@ def main() -> int:
         if not key.startswith("N"):
             continue
         o, b = r["ours"], r["baseline"]
-        log.info("%-4s ours median %.2f p95 %.2f max %.2f ms (fails %d, 2nd solver %d, pending %d) | baseline "
+        log.info("%-4s ours median %.2f p95 %.2f max %.2f ms (fails %d, candidate %d, governed %d) | baseline "
                  "median %.2f p95 %.2f max %.2f ms (fails %d) | ratio median %.1f p95 %.1f | checks %s | "
-                 "max |dJ| %.1e", key, o["median_ms"], o["p95_ms"], o["max_ms"], o["failures"],
-                 o["second_solver_steps"], o["pending_steps"], b["median_ms"], b["p95_ms"], b["max_ms"],
-                 b["failures"], r["ratio_median"], r["ratio_p95"], r["checks"], r["max_cost_abs_diff"])
+                 "max J_base - J_ours %.1e", key, o["median_ms"], o["p95_ms"], o["max_ms"], o["failures"],
+                 o["candidate_steps"], o["governed_steps"], b["median_ms"], b["p95_ms"], b["max_ms"],
+                 b["failures"], r["ratio_median"], r["ratio_p95"], r["checks"], r["max_cost_below_ours"])
     Path(a.out).write_text(json.dumps(res, indent=1))
     log.info("wrote %s", a.out)
     return 0
