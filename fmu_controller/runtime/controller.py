@@ -117,6 +117,10 @@ class OutputFeedbackController:
         self._setpoint_flag = ""
         self._u_last: np.ndarray | None = None   # u_k of the last control() (normalised), for observe()
         self._closed = False
+        nm = data.model.normalisation
+        self._u_scale, self._u_0 = np.asarray(nm.u_scale, float), np.asarray(nm.u_0, float)
+        self._y_scale, self._y_0 = np.asarray(nm.y_scale, float), np.asarray(nm.y_0, float)
+        self._u_tube, self._y_tube = self._u_scale * data.u_tube_half, self._y_scale * data.y_tube_half
         if y_ref0 is not None:
             self._request(y_ref0)
         if x_hat0 is not None:
@@ -158,7 +162,7 @@ class OutputFeedbackController:
         """u_k from x_hat(k) (no observer update); ``y_ref_phys`` is requested first."""
         if self._closed:
             raise ControllerClosed("OutputFeedbackController: control() after close()")
-        d, nm = self.data, self.data.model.normalisation
+        d = self.data
         if y_ref_phys is not None:
             self._request(y_ref_phys)
         flags, msgs = [], []
@@ -193,14 +197,12 @@ class OutputFeedbackController:
         self._u_last = np.asarray(u_n, float).reshape(-1).copy()
         req, tracked, t_status = self._targets()
         y_nom_n = d.model.C @ x_nom
-        su, sy = np.asarray(nm.u_scale), np.asarray(nm.y_scale)
         nan_y = np.full(d.model.p, np.nan)
+        u_nom_p, y_nom_p = self._phys_u(u_nom), self._phys_y(y_nom_n)
         return StepResult(
-            u=self._phys_u(u_n), u_nominal=self._phys_u(u_nom), y_nominal=self._phys_y(y_nom_n),
-            u_tube_lower=self._phys_u(u_nom) - su * d.u_tube_half,
-            u_tube_upper=self._phys_u(u_nom) + su * d.u_tube_half,
-            y_tube_lower=self._phys_y(y_nom_n) - sy * d.y_tube_half,
-            y_tube_upper=self._phys_y(y_nom_n) + sy * d.y_tube_half,
+            u=self._phys_u(u_n), u_nominal=u_nom_p, y_nominal=y_nom_p,
+            u_tube_lower=u_nom_p - self._u_tube, u_tube_upper=u_nom_p + self._u_tube,
+            y_tube_lower=y_nom_p - self._y_tube, y_tube_upper=y_nom_p + self._y_tube,
             x_hat=x_hat, x_nominal=np.asarray(x_nom, float).copy(), status=status, code=S.CODES[status],
             flags=tuple(flags), message="; ".join(m for m in msgs if m), solver=solver, solve_time_s=float(t_s),
             solver_failures=int(failures), certified=bool(certified),
@@ -232,10 +234,11 @@ class OutputFeedbackController:
                                    message="; ".join(m for m in (r.message, upd.message) if m))
 
     def _phys_u(self, a) -> np.ndarray:
-        return np.asarray(self.data.model.normalisation.u_to_physical(a), float).reshape(-1)
+        """u_to_physical of the model's normalisation (the same arithmetic, constants kept)."""
+        return np.asarray(a, float).reshape(-1) * self._u_scale + self._u_0
 
     def _phys_y(self, a) -> np.ndarray:
-        return np.asarray(self.data.model.normalisation.y_to_physical(a), float).reshape(-1)
+        return np.asarray(a, float).reshape(-1) * self._y_scale + self._y_0
 
     # state ------------------------------------------------------------------------------------
     _STATE_KEYS = ("mode", "design_sha256", "x_hat", "u_last", "requested", "setpoint_flag", "nmpc", "static")

@@ -39,7 +39,7 @@ from fmu_controller.errors import InputError
 from fmu_controller.rnn.equilibrium import equilibria_for_inputs
 from fmu_controller.runtime.data import ControllerData
 from fmu_controller.runtime.state import decode_array, decode_float, encode_array, encode_float, require
-from fmu_controller.runtime.terminal import gamma_f as terminal_gamma, gamma_f_batch
+from fmu_controller.runtime.terminal import gamma_f_batch, terminal_denominators
 
 #: a terminal set with gamma_f below this is treated as empty
 GAMMA_F_MIN = 1e-12
@@ -148,23 +148,31 @@ class EquilibriumTable:
 
 
 def _newton_output(model, z: np.ndarray, y_bar: float, tol: float = 1e-13) -> np.ndarray | None:
-    """Newton on x = f(x, u), C x = y_bar from z = (x, u); None if it does not converge."""
+    """Newton on x = f(x, u), C x = y_bar from z = (x, u) (SISO, w = 0); None if it does not
+    converge. The Jacobian [[df/dx - I, df/du], [C, 0]] is filled in place (this runs in the
+    governor's bisection, several times per governed step)."""
     n = model.n
+    A, Bu, Bs, At, Bt, C, sig = model.A_x, model.B_u, model.B_s, model.At, model.Bt, model.C, model.sigmoid
+    J = np.zeros((n + 1, n + 1))
+    J[n, :n] = C[0]
     eye = np.eye(n)
 
     def residual(z):
-        return np.concatenate([model.step(z[:n], z[n:]) - z[:n], model.C @ z[:n] - y_bar])
-    r = residual(z)
+        x, u = z[:n], z[n:]
+        v = At @ x + Bt @ u
+        return np.concatenate([A @ x + Bu @ u + Bs @ sig.value(v, np) - x, C @ x - y_bar]), v
+    r, v = residual(z)
     for _ in range(40):
         if float(np.max(np.abs(r))) < tol:
             break
-        Jx, Ju = model.jacobians(z[:n], z[n:])
-        J = np.block([[Jx - eye, Ju], [model.C, np.zeros((model.p, model.m))]])
+        Bg = Bs * sig.derivative(v, np)
+        J[:n, :n] = A + Bg @ At - eye
+        J[:n, n:] = Bu + Bg @ Bt
         try:
             z = z - np.linalg.solve(J, r)
         except np.linalg.LinAlgError:
             return None
-        r = residual(z)
+        r, v = residual(z)
     return z if float(np.max(np.abs(r))) < 1e-10 else None
 
 
@@ -176,6 +184,7 @@ class SetpointResolver:
         self.grid_points = int(grid_points)
         self._table: EquilibriumTable | None = None
         self._cache: dict[tuple, SetpointCheck] = {}
+        self._den = terminal_denominators(data)
 
     @property
     def table(self) -> EquilibriumTable:
@@ -219,9 +228,9 @@ class SetpointResolver:
         y = mdl.C @ x if y is None else np.asarray(y, float).reshape(-1)
         v = mdl.At @ x + mdl.Bt @ u
         static_ok = bool(d.static_y_certified and d.static_y_certified[0] <= y[0] <= d.static_y_certified[1])
-        tg = terminal_gamma(d, x, u)
+        gf, binding, ok = gamma_f_batch(d, np.asarray(x, float)[None, :], np.asarray(u, float)[None, :], self._den)
         target = Target(y_bar=y.copy(), x_bar=np.asarray(x, float).copy(), u_bar=np.asarray(u, float).copy(),
-                        v_s=v, gamma_f=tg.gamma_f, binding=tg.binding, static_certified=static_ok)
+                        v_s=v, gamma_f=float(gf[0]), binding=binding[0], static_certified=static_ok)
         if np.any(u <= d.u_min_t) or np.any(u >= d.u_max_t):
             return SetpointCheck(False, f"u_bar = {np.asarray(u).tolist()} not inside the tightened input set", target)
         bad = np.flatnonzero(np.abs(v) > d.v_bar_nominal)
@@ -229,6 +238,7 @@ class SetpointResolver:
             i = int(bad[0])
             return SetpointCheck(False, f"neuron {i}: |v_s| = {abs(v[i]):.4g} outside V_c cap V_o "
                                         f"(bound {d.v_bar_nominal[i]:.4g})", target)
-        if not (tg.ok and tg.gamma_f > GAMMA_F_MIN):
-            return SetpointCheck(False, f"empty terminal set (gamma_f = {tg.gamma_f:.3g}, row {tg.binding})", target)
+        if not (ok[0] and target.gamma_f > GAMMA_F_MIN):
+            return SetpointCheck(False, f"empty terminal set (gamma_f = {target.gamma_f:.3g}, row {target.binding})",
+                                 target)
         return SetpointCheck(True, "", target)

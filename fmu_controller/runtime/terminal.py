@@ -87,12 +87,20 @@ def gamma_f(data: ControllerData, x_bar: np.ndarray, u_bar: np.ndarray) -> Termi
     return closed_form_gamma(terminal_rows(data, x_bar, u_bar), data.P_f)
 
 
-def gamma_f_batch(data: ControllerData, X: np.ndarray, U: np.ndarray) -> tuple[np.ndarray, list[str], np.ndarray]:
+def terminal_denominators(data: ControllerData) -> np.ndarray:
+    """g_r P_f^-1 g_r' of every row of :func:`row_set` (they do not depend on the setpoint)."""
+    _, g, _ = row_set(data, np.zeros(data.model.n), np.zeros(data.model.m))
+    return np.einsum("ri,ri->r", g, np.linalg.solve(data.P_f, g.T).T) if g.shape[0] else np.zeros(0)
+
+
+def gamma_f_batch(data: ControllerData, X: np.ndarray, U: np.ndarray,
+                  den: np.ndarray | None = None) -> tuple[np.ndarray, list[str], np.ndarray]:
     """:func:`gamma_f` for the equilibria in the rows of X (G, n), U (G, m) at once, the same
     rule vectorised: (gamma_f (G,), binding row names, ok (G,)). A row with NaN entries is not
-    ok (gamma_f 0, binding its first row)."""
+    ok (gamma_f 0, binding its first row). ``den``: :func:`terminal_denominators`, if kept."""
     names, g, b = row_set(data, X, U)
-    den = np.einsum("ri,ri->r", g, np.linalg.solve(data.P_f, g.T).T) if names else np.zeros(0)
+    if den is None:
+        den = terminal_denominators(data)
     G = b.shape[0]
     gamma, binding = np.full(G, math.inf), ["none"] * G
     if not names:
