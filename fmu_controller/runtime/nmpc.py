@@ -247,11 +247,13 @@ class TubeNmpc:
         t0 = time.perf_counter()
         self._solvers: dict = {}
         self._condensed: dict = {}
-        for name in s.solvers:
-            self._solvers[name] = self._build(name, s.max_iter)
+        for i, name in enumerate(s.solvers):
+            if not (name == "ipopt" and i > 0):   # IPOPT after the first solver only ever runs cold
+                self._solvers[name] = self._build(name, s.max_iter)
         if s.governor and s.governor_free_tube and s.solvers[0] == "sqp":
             self._solvers["sqp_free"] = self._build("sqp_free", s.governor_max_iter)
-        self._cold = None            # IPOPT with cold_max_iter, built on first need
+        # IPOPT with cold_max_iter (cold starts, the fallback of step 4): built here, never in a step
+        self._cold = self._build("ipopt", s.cold_max_iter) if "ipopt" in s.solvers else None
         self._table_arrays()
         self.build_seconds = time.perf_counter() - t0
         self._closed = False
@@ -439,7 +441,7 @@ class TubeNmpc:
     # solving ----------------------------------------------------------------------------------
     def _solver(self, name: str, cold: bool):
         if cold and name == "ipopt":
-            if self._cold is None:
+            if self._cold is None:  # only feasible_at (an analysis call) on a controller without IPOPT
                 self._cold = self._build("ipopt", self.settings.cold_max_iter)
             return self._cold
         return self._solvers[name]
