@@ -135,9 +135,10 @@ CONVEXIFY = ("", "eigen-clip", "eigen-reflect", "regularize")
 
 #: relative margin kept inside a terminal set when the governor certifies a target with C
 GOVERNOR_MARGIN = 1e-6
-#: bisection steps of the governor between the table's targets (each one equilibrium solve)
-REFINE_STEPS = 5
-#: bisection steps when a rejected solve's iterate is governed (each about 1 ms)
+#: bisection steps of the governor between the table's targets (each one equilibrium solve,
+#: about 0.25 ms; with 5 steps the pH sweep reached the same setpoints in the same samples)
+REFINE_STEPS = 2
+#: bisection steps when a rejected solve's iterate is governed (each one equilibrium solve)
 SALVAGE_REFINE_STEPS = 2
 #: table targets tried for a first plan when the request's auxiliary-law plan fails its check
 COLD_TRIES = 3
