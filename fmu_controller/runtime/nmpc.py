@@ -167,6 +167,7 @@ class NmpcSettings:
     governor_free_step: float = 0.1   # ... when the governor's step length is at most this (normalised output)
     governor_max_iter: int = 15       # SQP iterations of that solve
     sqp_tol_du: float = 1e-4          # sqpmethod's dual tolerance (the cost gradients are O(10..100))
+    sqp_tol_pr: float = 1e-7          # its primal tolerance (below the backoff 1e-6: a converged point passes the check)
     qpsol: str = "daqp"               # QP solver of sqpmethod (QP_OPTIONS)
     convexify: str = "eigen-clip"     # sqpmethod convexify_strategy ("" = exact Hessian as it is)
 
@@ -185,7 +186,7 @@ class NmpcSettings:
             raise InputError(f"nmpc.solvers: {list(self.solvers)}; known: {list(KNOWN_SOLVERS)} (each once)")
         if not (float(self.governor_grow) >= 1.0 and 0.0 < float(self.governor_shrink) < 1.0):
             raise InputError("nmpc.governor_grow must be >= 1 and nmpc.governor_shrink in (0, 1)")
-        for name in ("tol", "backoff", "check_tol", "sqp_tol_du"):
+        for name in ("tol", "backoff", "check_tol", "sqp_tol_du", "sqp_tol_pr"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
                 raise InputError(f"nmpc.{name}: must be finite and >= 0")
@@ -276,7 +277,7 @@ class TubeNmpc:
         if name in CONDENSED:
             opts = {"qpsol": s.qpsol, "max_iter": int(max_iter), "print_header": False, "print_iteration": False,
                     "print_status": False, "print_time": False, "error_on_fail": False,
-                    "tol_pr": 1e-9, "tol_du": float(s.sqp_tol_du), "qpsol_options": QP_OPTIONS[s.qpsol](s)}
+                    "tol_pr": float(s.sqp_tol_pr), "tol_du": float(s.sqp_tol_du), "qpsol_options": QP_OPTIONS[s.qpsol](s)}
             if s.convexify:
                 opts["convexify_strategy"] = s.convexify
             if name == "sqp":
