@@ -37,6 +37,14 @@ failed). So a model that passes tier 1 is then run through the default design's 
 with the same grid and settings, so it finds the same observer), the tube search for that
 observer at H_c = I and the terminal SDP at H_f = I. The verdict passes only if both tiers pass.
 
+Why a tube test fails. When the tube LMI (or stabilisability) fails, the reason also names the
+slow mode with the least *input reach* (:func:`slow_modes`): a mode of A with |lambda| >=
+sqrt(1 - 1/gamma_max) = 0.9975 must be sped up by the feedback, which needs the input to move
+it. Measured on a model identified from pH data with a slow drift the input does not drive
+(mode 0.99997, input reach 0.0052): tube margin ~0; adding to B_u a multiple of that mode's
+direction (reach 0.016: still ~0; reach 0.047: margin 4.8e-5) made the tube LMI feasible. The
+note is a diagnosis, not part of the verdict.
+
 What it does not prove. The design pairs several certified observers with their tubes and keeps
 the best pair, whose gain K then feeds the terminal SDP; tier 2 checks the terminal for the first
 pair only. The agreement study (tests/benchmarks/bench_screen_agreement.py, and a fast test over
@@ -54,6 +62,7 @@ from dataclasses import dataclass, field
 
 import cvxpy as cp
 import numpy as np
+import scipy.linalg as sla
 
 from fmu_controller.design import certificates as cert
 from fmu_controller.design.exceptions import NotDetectableError, NotStabilisableError
@@ -195,6 +204,39 @@ def _tube_margin(m, sets, cfg, gamma: float) -> tuple[float, str, float]:
     return _t(t), status, re
 
 
+def slow_modes(m, gamma: float) -> list[dict]:
+    """Modes of the Lur'e matrix A (eq:plant_dynamics_q_open_loop) that the tube LMI at this
+    gamma asks to contract but that do not do so on their own: |lambda| >= sqrt(1 - 1/gamma),
+    the per-step contraction its (1,1) block P - P/gamma demands of every direction. Each with
+    its *input reach* |w' B| / (|w| |B|) (w the left eigenvector; 1: the mode sees the whole
+    input, 0: the input does not move it, so no state feedback can speed it up), slowest first."""
+    rate = float(np.sqrt(1.0 - 1.0 / gamma))
+    lam, wl = sla.eig(m.A, left=True, right=False)
+    nb = max(float(np.linalg.norm(m.B, 2)), np.finfo(float).tiny)
+    out = []
+    for k in np.argsort(-np.abs(lam)):
+        if abs(lam[k]) < rate:
+            break
+        w = wl[:, k]
+        reach = float(np.linalg.norm(w.conj() @ m.B) / (np.linalg.norm(w) * nb))
+        out.append({"eigenvalue": complex(lam[k]), "abs": float(abs(lam[k])), "rate": rate, "input_reach": reach})
+    return out
+
+
+def slow_mode_note(m, gamma: float) -> str:
+    """The part of a tube failure's reason that names the slow mode with the least input reach
+    ('' if no mode is slower than the contraction the tube demands: then the failure comes from
+    elsewhere, e.g. the loop through the neurons or the cond(P) bound)."""
+    modes = slow_modes(m, gamma)
+    if not modes:
+        return ""
+    s = min(modes, key=lambda d: d["input_reach"])
+    lam = s["eigenvalue"]
+    txt = f"{lam.real:.5f}" if abs(lam.imag) < 1e-12 else f"{lam.real:.5f}{lam.imag:+.5f}j"
+    return (f"; slow mode lambda = {txt} needs closed-loop contraction to {s['rate']:.5f} per step, "
+            f"input reach {s['input_reach']:.2g} (0: the input cannot move it)")
+
+
 def _t(var) -> float:
     try:
         return float(value(var))
@@ -223,19 +265,23 @@ def screen(rnn: RnnModel, config=None, model_doc: dict | None = None, threshold:
                  reason, to, tc, r.seconds)
         return r
 
+    gamma_c = float(cfg.tube.search.gamma_max)
     try:
         check_detectable(m)
-        check_stabilisable(m)
-    except (NotDetectableError, NotStabilisableError) as exc:
+    except NotDetectableError as exc:
         return done(False, str(exc).split(";")[0])
+    try:
+        check_stabilisable(m)
+    except NotStabilisableError as exc:
+        return done(False, str(exc).split(";")[0] + slow_mode_note(m, gamma_c))
     to, st_o, re_o = _observer_margin(m, sets, cfg, gamma)
-    gamma_c = float(cfg.tube.search.gamma_max)
     tc, st_c, re_c = _tube_margin(m, sets, cfg, gamma_c)
     statuses, rech = {"observer": st_o, "tube": st_c}, {"observer.dissipation": re_o, "tube.contraction": re_c}
     for name, mg, re, g in (("observer", to, re_o, gamma), ("tube", tc, re_c, gamma_c)):
         if not (np.isfinite(mg) and mg >= threshold):
+            note = slow_mode_note(m, gamma_c) if name == "tube" else ""
             return done(False, f"{name} LMI at H = I, gamma = {g:g}: margin {mg:.3g} < {threshold:g} "
-                        f"(solver status {statuses[name]})", to, tc, statuses, rech)
+                        f"(solver status {statuses[name]}){note}", to, tc, statuses, rech)
         if not (np.isfinite(re) and re >= -CERT_TOL):
             return done(False, f"{name} LMI at H = I: numpy re-check of the returned matrices failed "
                         f"(min eig {re:.3g})", to, tc, statuses, rech)
