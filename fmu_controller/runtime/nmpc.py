@@ -15,7 +15,7 @@ of opt:NMPC for T. One step at x_hat(k):
    itself, the governor takes the one closest to R whose terminal set holds x~N of C (one
    vectorised numpy test over the table); if none does (near the ends of the admissible
    interval the terminal sets are smaller than the table's spacing), it bisects on the
-   output between T and the next table point with exact equilibria (``REFINE_STEPS``). That
+   output between T and the next table point with exact equilibria (``REFINE_STEPS`` = 2). That
    target T_c is certified with C as a feasible plan: the target moves without a solve.
 3. One solve, with a fixed iteration budget. If T_c is not R, the FHOCP is solved once for an
    ambitious target T_a between T_c and R, at the governor's step length (R itself after a
@@ -50,7 +50,9 @@ of opt:NMPC for T. One step at x_hat(k):
    about 15 us per QP here, against 0.1-0.7 ms for qrqp, and more solves certified: on 700
    captured sweep problems 649 against 588), dual tolerance ``sqp_tol_du`` = 1e-4 (the cost
    gradients are O(10-100); with 1e-8 most steps needed a second iteration that changed
-   nothing measurable: the same setpoints reached in the same number of samples),
+   nothing measurable: the same setpoints reached in the same number of samples), primal
+   tolerance ``sqp_tol_pr`` = 1e-7 (below the backoff of 1e-6, so a converged point meets
+   the true constraints that the check measures),
    warm-started from C and, for the dual variables, from the last accepted solve of the same
    solver; ``max_iter`` (6) SQP iterations and ``qp_max_iter`` QP iterations bound the work
    of a step (iterations, not wall time, so traces are deterministic). No forked process; no problem
