@@ -91,7 +91,7 @@ def test_exit_1_with_one_line_reason_naming_file_and_screen_finding(run):
     line = lines[0]
     assert line.startswith("rnnmpc identify: check failed: drift.csv: no candidate model")
     assert "(2 candidates, 1 certifiability round(s))" in line      # the round ran
-    best = re.search(r"best: seed \d+, validation fit (-?[\d.]+) %, (.*)$", line)
+    best = re.search(r"best: seed \d+(?: \(certifiability round \d\))?, validation fit (-?[\d.]+) %, (.*)$", line)
     assert best, line
     # the reason is the screen's, not the fit floor: the best candidate describes the data
     assert float(best.group(1)) >= 50.0 and "fit floor" not in best.group(2)

@@ -21,9 +21,12 @@ that does not describe the data says nothing about the plant). If none qualifies
   the fit, and the early stopping on validation fit still keeps the best snapshot. The
   continued candidates are screened again and join the pool.
 
-If still nothing passes, :class:`NotCertifiable` (exit 1) is raised with the best start's
-screen reason; the CLI then writes nothing. Selection ``val_fit``: the best validation fit,
-the screen is run on the selected model only, for the record (``screen = False``: not at all).
+If still nothing passes, :class:`NotCertifiable` (exit 1) is raised with one line naming the
+data file and the best candidate that reaches the fit floor (seed, round, validation fit) with
+its screen reason (which names, for a tube failure, the slow mode the input hardly moves); only
+when no candidate reaches the floor is the floor the reason. The CLI then writes nothing.
+Selection ``val_fit``: the best validation fit, the screen is run on the selected model only,
+for the record (``screen = False``: not at all).
 Metrics are free-run NRMSE fit and RMSE (physical units) on train / val / test, from a state
 estimated on a washout window (:mod:`.metrics`).
 """
@@ -203,10 +206,11 @@ def identify(ds: Dataset, st: IdentifySettings) -> Identified:
             best = max(fits or cands, key=lambda c: c.result.val_fit)
             why = (best.screen["reason"] if fits else
                    f"no candidate reaches the validation fit floor of {st.min_val_fit:g} %")
+            rnd_txt = f" (certifiability round {best.round})" if best.round else ""
             raise NotCertifiable(
                 f"{ds.source}: no candidate model both describes the data (validation fit >= {st.min_val_fit:g} %) "
                 f"and passes the certifiability screen ({len(cands)} candidates, {st.push_rounds} certifiability "
-                f"round(s)); best: seed {best.result.seed}, validation fit {best.result.val_fit:.2f} %, {why}")
+                f"round(s)); best: seed {best.result.seed}{rnd_txt}, validation fit {best.result.val_fit:.2f} %, {why}")
     pool = passed(cands) if screen_all else cands
     chosen = max(pool, key=lambda c: c.result.val_fit)
     model = chosen.result.model
