@@ -1,22 +1,26 @@
-"""Data that cannot give a certifiable model, through the real ``rnnmpc identify`` (real
-training, real certifiability screen, real certifiability round): exit 1, one line naming the
-data file and the screen's finding, nothing written at --out.
+"""Data that give no certifiable model under small settings, through the real ``rnnmpc
+identify`` (real training, real certifiability screen, real certifiability round): exit 1,
+one line naming the data file and the screen's finding, nothing written at --out.
 
 The data set (:func:`drifting_data`): the pH plant of ``rnnmpc data`` (2400 samples, seed 3,
 split 1500 / 450 / 450) whose measured output also carries a slow drift the input does not
 drive, y_k = pH_k + DRIFT_PH * DRIFT_POLE**k (a sensor offset of 5 pH relaxing with a time
 constant of about 3300 samples). A model that describes these data must hold the drift in a
-mode at |lambda| ~ DRIFT_POLE that the input does not reach; the tube LMI asks every mode to
-contract by sqrt(1 - 1/gamma_max) = 0.9975 per step, which no state feedback does for such a
-mode. Models without that mode do not describe the data: measured with the stored small model
+mode at |lambda| ~ DRIFT_POLE; the tube LMI asks every mode to contract by sqrt(1 - 1/gamma_max)
+= 0.9975 per step, which state feedback cannot do for a mode the input does not reach. Models
+without that mode do not describe the data: measured with the stored small model
 ``trained_cascade_s1`` plus an autonomous output state at lambda, validation fit 93.0 % at
 lambda = 0.9997, 77.0 % at 1.0, 60.5 % at 0.9993, 4.2 % at 0.9985 and -71.8 % at 0.997 (the
 fastest of these that the screen passes).
 
-Small settings keep it cheap (one start of a 4-state model, 400 L-BFGS-B iterations, then one
-certifiability round from where it stopped): about 26 s of CPU. Measured: the start reaches
-a validation fit of 64.05 % and fails the screen (tube margin ~ -5e-15, slow mode 0.99958, input
-reach 0.0013), the certifiability round 65.23 % and fails too (0.99962, reach 0.004).
+Small settings keep it cheap (one start, seed 0, of a 4-state model, 400 L-BFGS-B iterations,
+then one certifiability round from where it stopped): about 26-32 s of CPU. Measured: the start
+reaches a validation fit of 64.05 % and fails the screen (tube margin ~ -5e-15, slow mode
+0.99958, input reach 0.0013), the certifiability round 65.23 % and fails too (0.99962, reach
+0.004). A model may also let the input drive the drift mode weakly, so that a large gain
+contracts it: with 4 starts (tests/benchmarks/bench_not_certifiable.py) the certifiability
+round of seed 2 (58.58 %, drift mode 1.0008 with input reach 0.0035) passes the LMIs, and its
+tubes (+-106 pH, +-148 ml/s) leave no admissible setpoint, which the screen's tier 2 refuses.
 """
 import contextlib
 import io

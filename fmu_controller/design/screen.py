@@ -35,7 +35,11 @@ InsufficientProgress at every gamma of the H_c = I grid; another whose terminal 
 failed). So a model that passes tier 1 is then run through the default design's own first stage
 (:func:`_design_stage`): its observer search restricted to H = I (the design tries H = I first
 with the same grid and settings, so it finds the same observer), the tube search for that
-observer at H_c = I and the terminal SDP at H_f = I. The verdict passes only if both tiers pass.
+observer at H_c = I and the terminal SDP at H_f = I, and the tubes it finds must leave the
+tightened output and input boxes of the design's constraints non-empty (2 x half-width < box
+width; otherwise no setpoint is admissible and the design, though certified, is of no use:
+measured on a model with an unstable drift mode driven through an input reach of 0.0035, whose
+design had tubes of +-104 pH and +-144 ml/s). The verdict passes only if both tiers pass.
 
 Why a tube test fails. When the tube LMI (or stabilisability) fails, the reason also names the
 slow mode with the least *input reach* (:func:`slow_modes`): a mode of A with |lambda| >=
@@ -317,7 +321,14 @@ def _design_stage(rnn: RnnModel, m, sets, cfg) -> dict:
         return out
     w = tube_widths(m, o, t)
     ys, us = np.asarray(rnn.normalisation.y_scale), np.asarray(rnn.normalisation.u_scale)
-    out.update(passed=True, reason="found", seconds=time.perf_counter() - t0,
-               y_half_width_physical=(w["y"] * ys).tolist(), u_half_width_physical=(w["u"] * us).tolist(),
-               sdp_count=o.sdp_count + t.sdp_count + 1)
+    yw, uw = w["y"] * ys, w["u"] * us
+    out.update(seconds=time.perf_counter() - t0, y_half_width_physical=yw.tolist(),
+               u_half_width_physical=uw.tolist(), sdp_count=o.sdp_count + t.sdp_count + 1)
+    c = cfg.constraints
+    if np.any(2 * yw >= c.y_max - c.y_min) or np.any(2 * uw >= c.u_max - c.u_min):
+        # the tightened output or input box is empty: no setpoint is admissible
+        out["reason"] = (f"tubes leave no admissible setpoint: output +-{float(np.max(yw)):.4g} in "
+                         f"[{c.y_min:g}, {c.y_max:g}], input +-{float(np.max(uw)):.4g} in [{c.u_min:g}, {c.u_max:g}]")
+        return out
+    out.update(passed=True, reason="found")
     return out
