@@ -156,3 +156,14 @@ def test_input_reach_is_scale_free_and_sees_the_input_direction():
     mixed = 0.3 * along + across
     assert reach(mixed) == pytest.approx(reach(25.0 * mixed), rel=1e-12)
     assert reach(mixed) == pytest.approx(0.3 / np.hypot(0.3, 1.0), rel=1e-9)
+
+
+def test_tier_2_refuses_tubes_that_leave_no_admissible_setpoint():
+    """The same certifiable model (its default screen passes, tests/test_design_screen.py) is
+    refused when the design's input box is narrower than its input tube: no setpoint left."""
+    from fmu_controller.design.pipeline import Constraints
+    m, _ = _lure("trained_cascade_s1")
+    narrow = DesignConfig(constraints=Constraints(u_min=14.0, u_max=14.0 + 1e-6))
+    v = screen(m, config=narrow)
+    assert not v.passed and "tubes leave no admissible setpoint" in v.reason
+    assert v.stage["u_half_width_physical"][0] > 0.5e-6 and v.margin >= v.threshold   # LMIs hold
