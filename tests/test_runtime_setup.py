@@ -131,3 +131,44 @@ def test_solver_settings_are_validated():
         NmpcSettings(convexify="nope")
     with pytest.raises(InputError, match="governor_max_iter"):
         NmpcSettings(governor_max_iter=0)
+
+
+def test_free_tube_governor_reaches_the_low_end_and_snapshots_continue(data):
+    """RNN model as plant, steady state at pH 7.78, request 6.191 (near the low end of the
+    admissible range, where short governor steps use the free-tube solver): free-tube solves
+    are accepted, every applied plan passes the numpy check of opt:NMPC for the target it
+    reports, the target reaches the request within 25 samples, and a snapshot taken mid-way
+    (dual warm starts of both condensed solvers included) continues bit for bit."""
+    import json
+    from fmu_controller.runtime.nmpc import TubeNmpc
+    nm, mdl = data.model.normalisation, data.model
+    nmpc = TubeNmpc(data, NmpcSettings(horizon=10))
+    start = nmpc.resolver.check_physical([7.78]).target
+    nmpc.set_setpoint(start.y_bar)
+    x = start.x_bar.copy()
+    nmpc.control(x)
+    nmpc.set_setpoint(nm.y_to_model([6.191]))
+    free_accepted, snap, x_snap, after = 0, None, None, []
+    for k in range(25):
+        if k == 12:
+            snap, x_snap = json.loads(json.dumps(nmpc.get_state())), x.copy()
+        r = nmpc.control(x)
+        if 12 <= k < 18:
+            after.append((r.u.copy(), r.status))
+        free_accepted += any(a[0] == "sqp_free" and a[3] for a in r.attempts)
+        viol, where = nmpc.fhocp.violation(nmpc.fhocp.pack(r.plan.xs, r.plan.us),
+                                           nmpc.fhocp.params(x, r.plan.target), "numpy")
+        assert viol <= nmpc.settings.check_tol, (k, where)
+        x = mdl.step(x, r.u)
+    assert free_accepted > 0
+    assert abs(float(nm.y_to_physical(nmpc.plan.target.y_bar)[0]) - 6.191) < 1e-9
+    assert "sqp_free" in snap["lam"]
+    twin = TubeNmpc(data, NmpcSettings(horizon=10), nmpc.resolver)
+    twin.set_state(snap)
+    x = x_snap
+    for u, status in after:
+        r = twin.control(x)
+        assert np.array_equal(r.u, u) and r.status == status
+        x = mdl.step(x, r.u)
+    for n in (nmpc, twin):
+        n.close()

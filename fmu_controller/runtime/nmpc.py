@@ -549,7 +549,7 @@ class TubeNmpc:
         certified = c_viol <= s.check_tol
         if certified:
             t_c = self._govern(cand, request) if s.governor else cand.target
-            if t_c is not cand.target:   # the cost depends on the target (the check does not, but the terminal row)
+            if t_c is not cand.target:   # the cost is centred at the target: evaluate it for t_c
                 cand = Plan(cand.xs, cand.us, t_c)
                 c_cost = self._check(cand, x_hat)[2]
             main = s.solvers[0]
