@@ -8,14 +8,16 @@ Modules (paper labels in each docstring):
 - data         ControllerData: every design quantity the runtime needs, normalised units;
                the ellipsoid support function and ellipsoid sampling
 - design_data  load a design artefact for the runtime (schema, hash, shapes), cvxpy-free
-- terminal     closed-form gamma_f(x_bar, u_bar) (Step 3f / opt:terminal_ingredients)
+- terminal     closed-form gamma_f(x_bar, u_bar) (Step 3f / opt:terminal_ingredients), also
+               for many setpoints at once
 - setpoint     equilibrium table, admissibility (ass:output_reference_constr), gamma_f
 - observer     eq:observer_dynamics with physical-unit I/O
 - static_law   eq:control_law_tracking (and the auxiliary law) with its certificate status
-- fhocp        opt:NMPC as a stage-ordered SX NLP, its condensed restriction, the same
-               constraints in numpy, the acceptance check
+- fhocp        opt:NMPC as a stage-ordered SX NLP, its condensed restrictions (x~0 in a
+               simplex of tube points, or free in the tube), the same constraints in numpy,
+               the acceptance check
 - nmpc         tube NMPC: reference governor, one SQP solve per step with an iteration
-               budget, certified candidate (eq:control_law_aux)
+               budget (sqpmethod + DAQP), certified candidate (eq:control_law_aux)
 - controller   observer + NMPC / static law in physical units: what the FMU adapter calls
 - state        JSON-safe snapshots (get_state / set_state)
 - fastcall     CasADi Functions called on bound numpy buffers

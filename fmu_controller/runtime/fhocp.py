@@ -22,7 +22,7 @@ constraints. The two ellipsoid rows are written as smoothed norms sqrt(e'Me + ep
 (see :func:`_norm`): the same sets up to eps = 1e-6, better conditioned for Newton-type steps.
 Deviations from the printed problem: the backoff and the eps (both restrictions), and a
 separate cost centre (used only by an optional governor mode). :meth:`build_condensed` adds
-the single-shooting restriction the per-step SQP solves.
+the single-shooting restrictions the per-step SQP solves (:class:`Condensed`).
 """
 from __future__ import annotations
 
