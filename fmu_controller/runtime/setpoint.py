@@ -18,13 +18,14 @@ equilibria x_bar(u) on a uniform grid of the tightened input interval, found for
 inputs at once (fmu_controller.rnn.equilibrium.equilibria_for_inputs: one batched damped
 Newton from the model's state settled at the first grid input; an input where it does not
 converge is settled from x = 0 and retried), with gamma_f for all of them in one
-vectorised evaluation (fmu_controller.runtime.terminal.gamma_f_batch): a few milliseconds
-for the default 301 points. On a single-valued static map (one equilibrium per input) these
-are the equilibria that Newton continued from grid point to grid point finds (earlier
-versions did that, about 0.25 s per table); a test compares the two to a named tolerance. A setpoint is bracketed on the
-table's static map u -> y (first crossing, as a sweep of the static map would find it) and
+vectorised evaluation (fmu_controller.runtime.terminal.gamma_f_batch): about 10 ms for
+the default 301 points. On a single-valued static map (one equilibrium per input) these are
+the equilibria that Newton continued from grid point to grid point finds (earlier versions
+did that, 0.08-0.25 s per table); a test compares the two to a named tolerance. On a model
+with several equilibria per input the batched Newton may land on another branch than the
+continuation would. A setpoint is bracketed on the table's static map u -> y (first crossing, as a sweep of the static map would find it) and
 polished by Newton on the n + 1 equations x = f(x, u), C x = y_bar from the linear
-interpolation of its bracket: a few milliseconds per new setpoint, deterministic. The table
+interpolation of its bracket: about 0.25 ms per new setpoint, deterministic. The table
 points themselves are exact equilibria with their gamma_f, which the reference governor of
 fmu_controller.runtime.nmpc uses as candidate intermediate targets. Checks are cached per
 setpoint.
