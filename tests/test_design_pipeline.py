@@ -181,3 +181,22 @@ def test_undetectable_refused_before_sdp(tmp_path, capsys, monkeypatch):
     mp = model_file(tmp_path, undetectable_rnn())
     assert main(["design", "--model", str(mp), "--out", str(tmp_path / "o.json"), "--quiet"]) == 1
     assert "not detectable" in capsys.readouterr().err
+
+
+def test_no_admissible_setpoint_exit_1_nothing_written(tmp_path, capsys):
+    """A certified design whose tubes leave no setpoint admissible is of no use: exit 1 naming
+    the tube widths and the box, no artefact written (an output box 0.01 pH wide is narrower
+    than the output tube of |eta| <= 0.01 alone)."""
+    mp = model_file(tmp_path, cascade_model())
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(FAST + "[constraints]\ny_min = 7.495\ny_max = 7.505\n")
+    out = tmp_path / "o.json"
+    assert main(["design", "--model", str(mp), "--out", str(out), "--config", str(cfg), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no setpoint of the 31-point grid is admissible" in err[0]
+    assert "[7.495, 7.505]" in err[0] and "output tube +-" in err[0]
+    assert not out.exists() and not list(tmp_path.glob(".o.json*"))
+    # the same model and search with the default boxes has admissible setpoints
+    cfg.write_text(FAST)
+    assert main(["design", "--model", str(mp), "--out", str(out), "--config", str(cfg), "--quiet"]) == 0
+    assert json.loads(out.read_text())["setpoints"]["physical"]["admissible"] is not None

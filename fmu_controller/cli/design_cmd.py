@@ -6,7 +6,8 @@ written as the design artefact (fmu_controller.design.artefact).
 [constraints], [weights] (lambda_x, lambda_u), [observer] / [tube] (objective, search =
 Algorithm 1 settings, sdp), [terminal], [coupling] (mode = coordinated | innovation |
 sequential), [margins], [setpoints], [sampled]. Unknown keys exit 2 naming the key; an
-infeasible design exits 1 naming the step, LMI family and the last (H, gamma); a
+infeasible design exits 1 naming the step, LMI family and the last (H, gamma), and so does a
+certified design whose tubes leave no setpoint admissible (tube widths and boxes named); a
 non-detectable / non-stabilisable model is refused before any SDP (exit 1).
 """
 from __future__ import annotations

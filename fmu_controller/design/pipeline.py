@@ -311,6 +311,15 @@ def run_design(rnn: RnnModel, cfg: DesignConfig | None = None, model_doc: dict |
     t2 = time.perf_counter()
     sp = analyse_setpoints(rnn, m, t.K, f, tight, bounds, cons, cfg.setpoints.points)
     secs["setpoints"] = time.perf_counter() - t2
+    if not np.any(np.asarray(sp.admissible) & np.asarray(sp.valid)):
+        # certified, but of no use: the controller would refuse every setpoint
+        nm = rnn.normalisation
+        yw, uw = float(np.max(tight["w_y"] * np.asarray(nm.y_scale))), float(np.max(tight["w_u"] * np.asarray(nm.u_scale)))
+        c = cfg.constraints
+        raise DesignInfeasible("setpoints (ass:output_reference_constr)", "admissible setpoints", t.h, t.gamma,
+                               o.sdp_count + t.sdp_count + f.sdp_count,
+                               f"no setpoint of the {len(sp.y)}-point grid is admissible: output tube +-{yw:.4g} in "
+                               f"[{c.y_min:g}, {c.y_max:g}], input tube +-{uw:.4g} in [{c.u_min:g}, {c.u_max:g}]")
     rep = cert.certify_all(m, sets, o, t, f)
     say("sampled checks")
     t3 = time.perf_counter()
