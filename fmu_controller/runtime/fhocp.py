@@ -184,41 +184,34 @@ class Fhocp:
             lbx[s], ubx[s] = d.u_min_t + b, d.u_max_t - b
             lbx_t[s], ubx_t[s] = d.u_min_t, d.u_max_t
         self.lbx, self.ubx, self.lbx_true, self.ubx_true = lbx, ubx, lbx_t, ubx_t
-        # constants of the tube points: M^-1 (M = P_c/gamma_c) and the output point's step
-        self._tube_inv = np.linalg.inv(d.P_c_scaled)
-        self._c_out = np.asarray(d.model.C, float)[0]
-        Mc = self._tube_inv @ self._c_out
-        den = float(self._c_out @ Mc)
-        self._output_step = (1.0 - HULL_MARGIN) * Mc / math.sqrt(den) if den > 0 else None
+        self._tube_inv = np.linalg.inv(d.P_c_scaled)   # M^-1 of the toward point, M = P_c/gamma_c
 
-    def build_condensed(self, points: int = 3, free: bool = False) -> "Condensed":
+    def build_condensed(self, points: int = 2, free: bool = False) -> "Condensed":
         """A restriction of the problem for the per-step SQP, condensed (single shooting).
 
-        The initial nominal state is confined to the simplex of four points of the tube
-        E(P_c/gamma_c) around x_hat: x_hat itself, the initial state x~0_c of a reference plan
-        (the certified candidate), the tube point x~0_t furthest toward the target's state
-        (:meth:`toward_point`) and the tube point x~0_y whose output is furthest toward the
-        target's output (:meth:`output_point`): x~0 = x_hat + a (x~0_c - x_hat) +
-        b (x~0_t - x_hat) + c (x~0_y - x_hat), a, b, c >= 0, a + b + c <= 1. All four satisfy
-        the init row and the tube is convex, so the init row can be dropped. Decision
-        w = [a, b, c, u~0, ..., u~(N-1)]; x~(tau+1) = f(x~tau, u~tau) are expressions of w (every
-        iterate is a trajectory of the model); rows = the multiple-shooting rows without dyn and
-        init, plus a + b + c <= 1; parameters [p, x~0_c, x~0_t, x~0_y].
-        Every feasible point is feasible for opt:NMPC and the candidate itself is one (a = 1),
-        so warm-started from it the SQP starts feasible and its result can be compared with it
-        (the runtime re-checks the result anyway). Reasons: 3 + N m variables instead of
-        (N + 1) n + N m, no dynamics defects, and no badly scaled init ellipsoid (P_c/gamma_c
-        has a condition number of about 1e5 on the pH design; without its curvature, which the
-        first SQP steps do not have, full steps left the tube by orders of magnitude; x~0 free
-        in the whole tube, written as x_hat + L^-T v with ||v|| <= 1, was tried too: 17 of 50
-        sweep setpoints missed). The extra points keep the freedom of x~0 that matters when the
-        target moves (pH sweep: with x~0 only on the segment to x~0_c 7 of 50 setpoints were
-        missed, with the triangle without x~0_y 3, with x~0_y 1; the remaining miss is a move
-        to the low end of the admissible range where this restriction is infeasible for targets
-        that the full problem reaches).
+        The initial nominal state is confined to a simplex of points of the tube E(P_c/gamma_c)
+        around x_hat: x_hat itself, the initial state x~0_c of a reference plan (the certified
+        candidate) and, in the runtime's per-step solver, the tube point x~0_t furthest toward
+        the target's state (:meth:`toward_point`): x~0 = x_hat + a (x~0_c - x_hat) +
+        b (x~0_t - x_hat), a, b >= 0, a + b <= 1. All vertices satisfy the init row and the tube
+        is convex, so the init row can be dropped. Decision w = [a, b, u~0, ..., u~(N-1)];
+        x~(tau+1) = f(x~tau, u~tau) are expressions of w (every iterate is a trajectory of the
+        model); rows = the multiple-shooting rows without dyn and init, plus a + b <= 1;
+        parameters [p, x~0_c, x~0_t]. Every feasible point is feasible for opt:NMPC and the
+        candidate itself is one (a = 1), so warm-started from it the SQP starts feasible and
+        its result can be compared with it (the runtime re-checks the result anyway). Reasons:
+        a few + N m variables instead of (N + 1) n + N m, no dynamics defects, and no badly
+        scaled init ellipsoid (P_c/gamma_c has a condition number of about 1e5 on the pH
+        design; without its curvature, which the first SQP steps do not have, full steps left
+        the tube by orders of magnitude). The vertices keep the freedom of x~0 that matters
+        when the target moves. Measured on the pH sweep (50 setpoints): with qrqp, x~0 only on
+        the segment to x~0_c missed 7 setpoints, the triangle with x~0_t 3, and a third vertex
+        (the tube point whose output is furthest toward the target's) 1; with DAQP and the
+        free-tube restriction below for the governor's short steps none is missed with or
+        without that third vertex, which cost 10-20 % of the median step, so it was dropped.
 
         ``points`` sets the number of simplex vertices besides x_hat (x~0_c first; the runtime
-        uses 3 as above, or 1). ``free=True`` adds whitened tube coordinates v (n of them,
+        uses 2 as above, or 1). ``free=True`` adds whitened tube coordinates v (n of them,
         box |v_i| <= 1): x~0 = x_hat + sum_i w_i (x~0_i - x_hat) + L^-T v with P_c/gamma_c = L L',
         and the init row returns in whitened form ||L' (x~0 - x_hat)|| <= 1 (the same smoothed
         norm as the printed row, without the condition number of P_c/gamma_c), so x~0 can be
@@ -271,62 +264,6 @@ class Fhocp:
         if not den > 0:
             return np.asarray(x_hat, float).copy()
         return x_hat + (1.0 - HULL_MARGIN) * Md / math.sqrt(den)
-
-    def output_point(self, x_hat: np.ndarray, y_goal: float) -> np.ndarray:
-        """The point of the tube ellipsoid around x_hat with the output furthest toward y_goal:
-        x_hat +- M^-1 c' / sqrt(c M^-1 c'), c = C (slightly inside)."""
-        x_hat = np.asarray(x_hat, float)
-        if self._output_step is None:
-            return x_hat.copy()
-        sgn = math.copysign(1.0, float(y_goal) - float(self._c_out @ x_hat))
-        return x_hat + sgn * self._output_step
-
-    def nearest_point(self, x_hat: np.ndarray, x_goal: np.ndarray, metric: str = "P_f") -> np.ndarray:
-        """The point of the tube ellipsoid E(M) = {x : (x - x_hat)' M (x - x_hat) <= 1} around x_hat
-        (M = P_c/gamma_c, slightly inside) nearest to x_goal in the metric W (``"P_f"``: the
-        terminal cost's P_f; ``"terminal"``: W = (A_K^N)' P_f A_K^N, the distance after N steps
-        of the linear closed loop A_K = A + B K). x_goal itself when it lies in the tube.
-        A trust-region subproblem: with M = L L' and L^-1 W L^-T = Q diag(lam) Q', the minimiser
-        is x_hat + L^-T Q z, z_i = b_i / (lam_i + mu), b = Q' L^-1 W (x_goal - x_hat), mu >= 0 the
-        root of ||z(mu)|| = 1 (Newton on 1/||z|| - 1, which is concave and increasing in mu, so
-        the iteration from mu = 0 increases monotonically to the root)."""
-        x_hat = np.asarray(x_hat, float)
-        dgoal = np.asarray(x_goal, float) - x_hat
-        LiT, Q, lam, LiW = self._nearest_data(metric)
-        r = 1.0 - HULL_MARGIN
-        if float(dgoal @ self.data.P_c_scaled @ dgoal) <= r * r:
-            return x_hat + dgoal
-        b = Q.T @ (LiW @ dgoal)
-        mu = 0.0
-        for _ in range(NEAREST_ITERS):
-            den = lam + mu
-            z = b / den
-            nz = float(np.linalg.norm(z))
-            if nz <= r * (1.0 + 1e-12):
-                break
-            dn = -float(z @ (z / den)) / nz          # d||z||/dmu
-            mu -= (1.0 / nz - 1.0 / r) / (-dn / (nz * nz))
-        z = b / (lam + mu)
-        nz = float(np.linalg.norm(z))
-        if nz > r:
-            z *= r / nz
-        return x_hat + LiT @ (Q @ z)
-
-    def _nearest_data(self, metric: str):
-        if metric not in self._nearest:
-            d = self.data
-            if metric == "P_f":
-                W = d.P_f
-            elif metric == "terminal":
-                Phi = np.linalg.matrix_power(d.A_K, self.N)
-                W = Phi.T @ d.P_f @ Phi
-            else:
-                raise ValueError(f"nearest_point: metric 'P_f' or 'terminal', got {metric!r}")
-            L = np.linalg.cholesky(d.P_c_scaled)
-            Li = np.linalg.inv(L)
-            lam, Q = np.linalg.eigh(Li @ W @ Li.T)
-            self._nearest[metric] = (Li.T, Q, np.maximum(lam, 1e-14 * max(float(lam.max()), 1e-300)), Li @ W)
-        return self._nearest[metric]
 
     def release(self) -> None:
         """Drop every CasADi object (expressions and Functions); the numpy twin keeps working."""

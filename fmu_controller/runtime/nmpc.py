@@ -43,8 +43,8 @@ of opt:NMPC for T. One step at x_hat(k):
    44(3), 1999); otherwise C itself is applied (status ``candidate``, certified, not a
    failure). By default a step costs at most one solve.
    Solver: CasADi sqpmethod on the condensed restriction of :meth:`Fhocp.build_condensed`
-   (inputs, and three weights that place x~0 in the simplex of x_hat, C's x~0 and the tube
-   points furthest toward the target's state and toward its output, so C itself is a feasible
+   (inputs, and two weights that place x~0 in the triangle of x_hat, C's x~0 and the tube
+   point furthest toward the target's state, so C itself is a feasible
    point; the free-tube variant adds whitened tube coordinates), exact Hessian convexified by
    eigenvalue clipping (``convexify``), QPs by the dense active-set solver DAQP (``qpsol``;
    about 15 us per QP here, against 0.1-0.7 ms for qrqp, and more solves certified: on 700
@@ -283,7 +283,7 @@ class TubeNmpc:
             if s.convexify:
                 opts["convexify_strategy"] = s.convexify
             if name == "sqp":
-                cond = fh.build_condensed(3)
+                cond = fh.build_condensed(2)
             else:
                 cond = fh.build_condensed(1, True)
             self._condensed[name] = cond
@@ -459,8 +459,8 @@ class TubeNmpc:
         solver = self._solver(name, cold)
         condensed = name in CONDENSED
         if condensed:
-            # x~0 in the simplex (x_hat, x~0 of the guess, the tube points toward the target's state and output)
-            kinds = ("candidate", "toward", "output") if name == "sqp" else ("candidate",)
+            # x~0 in the simplex (x_hat, x~0 of the guess, the tube point toward the target's state)
+            kinds = ("candidate", "toward") if name == "sqp" else ("candidate",)
             p = np.concatenate([p] + [self._tube_point(kind, x_hat, guess) for kind in kinds])
             cond = self._condensed[name]
         y_t = float(target.y_bar[0])
@@ -510,9 +510,7 @@ class TubeNmpc:
         fh, t = self.fhocp, guess.target
         if kind == "candidate":
             return guess.xs[0]
-        if kind == "toward":
-            return fh.toward_point(x_hat, t.x_bar)
-        return fh.output_point(x_hat, float(t.y_bar[0]))
+        return fh.toward_point(x_hat, t.x_bar)
 
     def _salvage(self, r: _Solve, t_c: Target, request: Target,
                  x_hat: np.ndarray) -> tuple[Plan, float, tuple | None] | None:
