@@ -131,6 +131,35 @@ def test_solver_settings_are_validated():
         NmpcSettings(convexify="nope")
     with pytest.raises(InputError, match="governor_max_iter"):
         NmpcSettings(governor_max_iter=0)
+    with pytest.raises(InputError, match="hessian"):
+        NmpcSettings(hessian="bfgs")
+
+
+def test_gauss_newton_hessian_is_psd_and_exact_where_the_trajectory_curvature_drops_out(data):
+    """The Gauss-Newton Hessian of the per-step restriction drops only the curvature of the
+    trajectory z(w), weighted by the gradient of the Lagrangian in z: at the equilibrium plan
+    at its own target with lam_g = 0 that gradient vanishes, so it must equal the exact
+    Hessian there; at random points with lam_g >= 0 it must be symmetric positive semidefinite."""
+    fh = Fhocp(data, 10)
+    cond = fh.build_condensed(2, gauss_newton=True)
+    tb = EquilibriumTable(data)
+    i = int(np.flatnonzero(tb.admissible)[60])
+    x_bar, u_bar = tb.x[i], tb.u[i:i + 1]
+    p = np.concatenate([x_bar, x_bar, u_bar, [1.0 / tb.gamma_f[i]], x_bar, u_bar, x_bar, x_bar])
+    ng = cond.nlp["g"].shape[0]
+    lf, lg = ca.SX.sym("lf"), ca.SX.sym("lg", ng)
+    L = lf * cond.nlp["f"] + ca.dot(lg, cond.nlp["g"])
+    exact = ca.Function("h", [cond.nlp["x"], cond.nlp["p"], lf, lg], [ca.hessian(L, cond.nlp["x"])[0]])
+    w0 = cond.start(np.tile(u_bar, (10, 1)))
+    H_gn = np.asarray(cond.hess(w0, p, 1.0, np.zeros(ng)))
+    H_ex = np.asarray(exact(w0, p, 1.0, np.zeros(ng)))
+    np.testing.assert_allclose(H_gn, H_ex, atol=1e-8 * max(1.0, np.abs(H_ex).max()))
+    rng = np.random.default_rng(4)
+    for _ in range(10):
+        w = w0 + 0.1 * rng.standard_normal(w0.size)
+        w[:2] = rng.uniform(0, 0.5, 2)
+        H = np.asarray(cond.hess(w, p, 1.0, np.abs(rng.standard_normal(ng))))
+        assert np.allclose(H, H.T) and np.linalg.eigvalsh(H).min() >= -1e-9 * np.abs(H).max()
 
 
 def test_free_tube_governor_reaches_the_low_end_and_snapshots_continue(data):

@@ -59,6 +59,7 @@ class Condensed:
     z: Buffered | None
     points: int
     free: int
+    hess: object = None               # a Gauss-Newton Hessian Function (sqpmethod's hess_lag) or None
 
     def start(self, us: np.ndarray) -> np.ndarray:
         """w of a plan relative to itself: all weight on x~0_c (the plan's own x~0), v = 0."""
@@ -186,7 +187,7 @@ class Fhocp:
         self.lbx, self.ubx, self.lbx_true, self.ubx_true = lbx, ubx, lbx_t, ubx_t
         self._tube_inv = np.linalg.inv(d.P_c_scaled)   # M^-1 of the toward point, M = P_c/gamma_c
 
-    def build_condensed(self, points: int = 2, free: bool = False) -> "Condensed":
+    def build_condensed(self, points: int = 2, free: bool = False, gauss_newton: bool = False) -> "Condensed":
         """A restriction of the problem for the per-step SQP, condensed (single shooting).
 
         The initial nominal state is confined to a simplex of points of the tube E(P_c/gamma_c)
@@ -217,8 +218,9 @@ class Fhocp:
         norm as the printed row, without the condition number of P_c/gamma_c), so x~0 can be
         anywhere in the tube; v = 0 and the weight 1 on x~0_c is the candidate again. The box
         keeps every QP step bounded (without it the first steps, which lack the row's curvature,
-        left the tube). The returned :class:`Condensed` holds the NLP, its bounds and the
-        compiled map ``z(w, p)``."""
+        left the tube). ``gauss_newton=True`` adds a Gauss-Newton Hessian of the Lagrangian
+        (``Condensed.hess``, for sqpmethod's ``hess_lag``). The returned :class:`Condensed`
+        holds the NLP, its bounds and the compiled map ``z(w, p)``."""
         d, n, m, N = self.data, self.n, self.m, self.N
         f = d.model.casadi_step()
         w0 = ca.SX.zeros(d.model.d, 1)
@@ -248,7 +250,24 @@ class Fhocp:
         g = ca.vertcat(*[parts[i] for i in keep], *extra)
         rows = np.concatenate([np.arange(self.rows[i].start, self.rows[i].start + self.rows[i].size) for i in keep])
         u_idx = np.concatenate([np.arange(self.u_slice(k).start, self.u_slice(k).stop) for k in range(N)])
-        return Condensed(nlp={"x": w, "p": p, "f": self._cost(z, p[:self.np_], ca), "g": g},
+        hess = None
+        if gauss_newton:
+            # the Hessian of the Lagrangian without the curvature of the trajectory z(w):
+            # J_z' H_z J_z, H_z the Hessian in z of lam_f J + lam_g' g (the cost is a convex
+            # quadratic, the out rows are linear, the terminal row is a norm whose multiplier is
+            # >= 0), so it is positive semidefinite; the model's second derivatives are dropped
+            # (linear instead of quadratic convergence; every result is checked anyway)
+            zz = ca.SX.sym("zz", self.nz)
+            lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.shape[0])
+            pz = self._constraints(zz, p[:self.np_], lambda x, u: f(x, u, w0)[0], ca)
+            gz = ca.vertcat(*[pz[i] for i in keep])
+            Lz = lam_f * self._cost(zz, p[:self.np_], ca) + ca.dot(lam_g[:gz.shape[0]], gz)
+            Hz = ca.Function("hz", [zz, p, lam_f, lam_g], [ca.hessian(Lz, zz)[0]])
+            Jw = ca.jacobian(z, w)
+            H = ca.mtimes([Jw.T, Hz(z, p, lam_f, lam_g), Jw])
+            hess = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.densify(0.5 * (H + H.T))],
+                               ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+        return Condensed(nlp={"x": w, "p": p, "f": self._cost(z, p[:self.np_], ca), "g": g}, hess=hess,
                          lbx=np.concatenate([np.zeros(nh), -np.ones(nv), self.lbx[u_idx]]),
                          ubx=np.concatenate([np.ones(nh), np.ones(nv), self.ubx[u_idx]]),
                          lbg=np.concatenate([self.lbg[rows], lo_x]), ubg=np.concatenate([self.ubg[rows], hi_x]),

@@ -45,8 +45,11 @@ of opt:NMPC for T. One step at x_hat(k):
    Solver: CasADi sqpmethod on the condensed restriction of :meth:`Fhocp.build_condensed`
    (inputs, and two weights that place x~0 in the triangle of x_hat, C's x~0 and the tube
    point furthest toward the target's state, so C itself is a feasible
-   point; the free-tube variant adds whitened tube coordinates), exact Hessian convexified by
-   eigenvalue clipping (``convexify``), QPs by the dense active-set solver DAQP (``qpsol``;
+   point; the free-tube variant adds whitened tube coordinates), Hessian: Gauss-Newton for the
+   per-step solver (``hessian``; J_z' H_z J_z of :meth:`Fhocp.build_condensed`: 22 000 instead
+   of 48 000 SX nodes, about 10 % off the median step in the sweep, the same setpoints
+   reached), exact for the free-tube one, either convexified by eigenvalue clipping
+   (``convexify``), QPs by the dense active-set solver DAQP (``qpsol``;
    about 15 us per QP here, against 0.1-0.7 ms for qrqp, and more solves certified: on 700
    captured sweep problems 649 against 588), dual tolerance ``sqp_tol_du`` = 1e-4 (the cost
    gradients are O(10-100); with 1e-8 most steps needed a second iteration that changed
@@ -171,12 +174,15 @@ class NmpcSettings:
     sqp_tol_du: float = 1e-4          # sqpmethod's dual tolerance (the cost gradients are O(10..100))
     sqp_tol_pr: float = 1e-7          # its primal tolerance (below the backoff 1e-6: a converged point passes the check)
     qpsol: str = "daqp"               # QP solver of sqpmethod (QP_OPTIONS)
-    convexify: str = "eigen-clip"     # sqpmethod convexify_strategy ("" = exact Hessian as it is)
+    convexify: str = "eigen-clip"     # sqpmethod convexify_strategy ("" = the Hessian as it is)
+    hessian: str = "gauss-newton"     # of the per-step solver: "gauss-newton" (Fhocp.build_condensed) or "exact"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "solvers", tuple(self.solvers))
         if self.qpsol not in QP_OPTIONS:
             raise InputError(f"nmpc.qpsol: {self.qpsol!r}; known: {list(QP_OPTIONS)}")
+        if self.hessian not in ("gauss-newton", "exact"):
+            raise InputError(f"nmpc.hessian: 'gauss-newton' or 'exact', got {self.hessian!r}")
         if self.convexify not in CONVEXIFY:
             raise InputError(f"nmpc.convexify: {self.convexify!r}; known: {list(CONVEXIFY)}")
         if self.check_evaluator not in ("casadi", "numpy"):
@@ -283,7 +289,9 @@ class TubeNmpc:
             if s.convexify:
                 opts["convexify_strategy"] = s.convexify
             if name == "sqp":
-                cond = fh.build_condensed(2)
+                cond = fh.build_condensed(2, gauss_newton=s.hessian == "gauss-newton")
+                if cond.hess is not None:
+                    opts["hess_lag"] = cond.hess
             else:
                 cond = fh.build_condensed(1, True)
             self._condensed[name] = cond
