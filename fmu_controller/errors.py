@@ -20,3 +20,13 @@ class CheckFailed(RnnMpcError):
 
 class RuntimeFailure(RnnMpcError, RuntimeError):
     """A numerical or external failure while doing valid work (solver, FMU, integration)."""
+
+
+def reject_unknown_keys(d, cls, where: str) -> None:
+    """InputError naming ``where`` and the keys of mapping ``d`` that are not fields of the
+    dataclass ``cls`` (settings and artefact sections: unknown keys are errors, not ignored)."""
+    import dataclasses
+
+    unknown = set(d) - {f.name for f in dataclasses.fields(cls)}
+    if unknown:
+        raise InputError(f"{where}: unknown key(s) {sorted(unknown)}")

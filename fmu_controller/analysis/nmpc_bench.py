@@ -33,7 +33,7 @@ from typing import Callable
 import numpy as np
 
 from fmu_controller.analysis.sweep import stats_ms
-from fmu_controller.errors import InputError
+from fmu_controller.errors import InputError, reject_unknown_keys
 from fmu_controller.runtime import status as S
 from fmu_controller.analysis.baseline import OptiBaseline
 from fmu_controller.runtime.data import ControllerData, in_ellipsoid, sample_ellipsoid
@@ -68,9 +68,7 @@ class BenchSettings:
 
     @staticmethod
     def from_dict(d: dict) -> "BenchSettings":
-        unknown = set(d) - {f.name for f in dataclasses.fields(BenchSettings)}
-        if unknown:
-            raise InputError(f"bench: unknown key(s) {sorted(unknown)}")
+        reject_unknown_keys(d, BenchSettings, "bench")
         return BenchSettings(**d)
 
 

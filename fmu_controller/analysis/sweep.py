@@ -35,7 +35,7 @@ from typing import Callable
 
 import numpy as np
 
-from fmu_controller.errors import InputError
+from fmu_controller.errors import InputError, reject_unknown_keys
 
 WHY_SETPOINTS = (7.0, 8.0, 6.6, 8.5, 7.5)
 
@@ -63,9 +63,7 @@ class SweepSettings:
 
     @staticmethod
     def from_dict(d: dict) -> "SweepSettings":
-        unknown = set(d) - {f.name for f in dataclasses.fields(SweepSettings)}
-        if unknown:
-            raise InputError(f"sweep: unknown key(s) {sorted(unknown)}")
+        reject_unknown_keys(d, SweepSettings, "sweep")
         return SweepSettings(**d)
 
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from fmu_controller.errors import InputError, RuntimeFailure
+from fmu_controller.errors import InputError, RuntimeFailure, reject_unknown_keys
 from fmu_controller.runtime import status as S
 from fmu_controller.runtime.data import ControllerData
 from fmu_controller.runtime.nmpc import ControllerClosed, NmpcSettings, TubeNmpc
@@ -68,10 +68,7 @@ class ControllerSettings:
 
     @staticmethod
     def from_dict(d: dict) -> "ControllerSettings":
-        known = {f.name for f in dataclasses.fields(ControllerSettings)}
-        unknown = set(d) - known
-        if unknown:
-            raise InputError(f"controller: unknown key(s) {sorted(unknown)}")
+        reject_unknown_keys(d, ControllerSettings, "controller")
         kw = dict(d)
         if isinstance(kw.get("nmpc"), dict):
             kw["nmpc"] = NmpcSettings.from_dict(kw["nmpc"])

@@ -49,7 +49,7 @@ from functools import cached_property
 
 import numpy as np
 
-from fmu_controller.errors import InputError
+from fmu_controller.errors import InputError, reject_unknown_keys
 from fmu_controller.rnn.model import RnnModel
 from fmu_controller.rnn.reformulation import Reformulated, reformulate
 
@@ -242,10 +242,7 @@ class ControllerData:
 
     @staticmethod
     def from_dict(d: dict) -> "ControllerData":
-        known = {f.name for f in dataclasses.fields(ControllerData)}
-        unknown = set(d) - known
-        if unknown:
-            raise InputError(f"controller_data: unknown key(s) {sorted(unknown)}")
+        reject_unknown_keys(d, ControllerData, "controller_data")
         missing = {f.name for f in dataclasses.fields(ControllerData)
                    if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING} - set(d)
         if missing:

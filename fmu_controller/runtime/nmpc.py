@@ -104,7 +104,6 @@ An inadmissible setpoint (ass:output_reference_constr) keeps the last admissible
 """
 from __future__ import annotations
 
-import dataclasses
 import gc
 import logging
 import math
@@ -114,7 +113,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from fmu_controller.errors import InputError, RuntimeFailure
+from fmu_controller.errors import InputError, RuntimeFailure, reject_unknown_keys
 from fmu_controller.runtime.data import ControllerData, in_ellipsoid
 from fmu_controller.runtime.fastcall import Buffered
 from fmu_controller.runtime.fhocp import Fhocp
@@ -204,10 +203,7 @@ class NmpcSettings:
 
     @staticmethod
     def from_dict(d: dict) -> "NmpcSettings":
-        known = {f.name for f in dataclasses.fields(NmpcSettings)}
-        unknown = set(d) - known
-        if unknown:
-            raise InputError(f"nmpc: unknown key(s) {sorted(unknown)}")
+        reject_unknown_keys(d, NmpcSettings, "nmpc")
         return NmpcSettings(**d)
 
 
