@@ -40,29 +40,10 @@ class Equilibrium:
 
 
 def _newton_state(model: RnnModel, u: np.ndarray, x0: np.ndarray, tol: float = 1e-13, it: int = 60):
-    """Solve x = f(x, u) for x from x0 (damped Newton). Returns (x, residual) or (None, res)."""
-    x = np.array(x0, float)
-    I = np.eye(model.n)
-    r = model.step(x, u) - x
-    for _ in range(it):
-        nr = np.linalg.norm(r, np.inf)
-        if nr < tol:
-            return x, nr
-        J = model.jacobians(x, u)[0] - I
-        try:
-            dx = np.linalg.solve(J, -r)
-        except np.linalg.LinAlgError:
-            return None, nr
-        t = 1.0
-        while t > 1e-6:
-            xt = x + t * dx
-            rt = model.step(xt, u) - xt
-            if np.linalg.norm(rt, np.inf) < (1 - 0.25 * t) * nr or np.linalg.norm(rt, np.inf) < tol:
-                break
-            t *= 0.5
-        x, r = xt, rt
-    nr = np.linalg.norm(r, np.inf)
-    return (x, nr) if nr < 1e-10 else (None, nr)
+    """Solve x = f(x, u) for x from x0: the damped Newton of :func:`equilibria_for_inputs` on one
+    row. Returns (x, residual), or (None, residual) without convergence to 1e-10."""
+    X, res = equilibria_for_inputs(model, np.reshape(u, (1, model.m)), np.reshape(x0, (1, model.n)), tol=tol, it=it)
+    return (None, float(res[0])) if np.isnan(X[0, 0]) else (X[0], float(res[0]))
 
 
 def _step_batch(model: RnnModel, X: np.ndarray, U: np.ndarray) -> np.ndarray:
