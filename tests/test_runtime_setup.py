@@ -135,29 +135,38 @@ def test_solver_settings_are_validated():
         NmpcSettings(hessian="bfgs")
 
 
-def test_gauss_newton_hessian_is_psd_and_exact_where_the_trajectory_curvature_drops_out(data):
-    """The Gauss-Newton Hessian of the per-step restriction drops only the curvature of the
-    trajectory z(w), weighted by the gradient of the Lagrangian in z: at the equilibrium plan
-    at its own target with lam_g = 0 that gradient vanishes, so it must equal the exact
-    Hessian there; at random points with lam_g >= 0 it must be symmetric positive semidefinite."""
+@pytest.mark.parametrize("points,free", [(2, False), (1, True)])
+def test_gauss_newton_hessian_is_psd_and_exact_where_the_trajectory_curvature_drops_out(data, points, free):
+    """The Gauss-Newton Hessian of a condensed restriction (the per-step one, and the free-tube
+    one with its whitened init row) drops only the curvature of the trajectory z(w), weighted
+    by the gradient of the Lagrangian in z: at the equilibrium plan at its own target with the
+    multipliers of the rows in z at 0 that gradient vanishes, so it must equal the exact Hessian
+    there, also with a multiplier on the init row of the free variant (a function of w alone,
+    whose curvature is kept); at random points with lam_g >= 0 it must be symmetric positive
+    semidefinite."""
     fh = Fhocp(data, 10)
-    cond = fh.build_condensed(2, gauss_newton=True)
+    cond = fh.build_condensed(points, free, gauss_newton=True)
     tb = EquilibriumTable(data)
     i = int(np.flatnonzero(tb.admissible)[60])
     x_bar, u_bar = tb.x[i], tb.u[i:i + 1]
-    p = np.concatenate([x_bar, x_bar, u_bar, [1.0 / tb.gamma_f[i]], x_bar, u_bar, x_bar, x_bar])
+    p = np.concatenate([x_bar, x_bar, u_bar, [1.0 / tb.gamma_f[i]], x_bar, u_bar] + [x_bar] * points)
     ng = cond.nlp["g"].shape[0]
     lf, lg = ca.SX.sym("lf"), ca.SX.sym("lg", ng)
     L = lf * cond.nlp["f"] + ca.dot(lg, cond.nlp["g"])
     exact = ca.Function("h", [cond.nlp["x"], cond.nlp["p"], lf, lg], [ca.hessian(L, cond.nlp["x"])[0]])
     w0 = cond.start(np.tile(u_bar, (10, 1)))
-    H_gn = np.asarray(cond.hess(w0, p, 1.0, np.zeros(ng)))
-    H_ex = np.asarray(exact(w0, p, 1.0, np.zeros(ng)))
-    np.testing.assert_allclose(H_gn, H_ex, atol=1e-8 * max(1.0, np.abs(H_ex).max()))
     rng = np.random.default_rng(4)
+    lams = [np.zeros(ng)]
+    if free:   # the init row is the last one; at v = 0 its smoothed norm has curvature M/eps,
+        # so a multiplier of about eps keeps that term at the scale of the cost's
+        lams.append(np.r_[np.zeros(ng - 1), 0.7e-6])
+    for lam in lams:
+        H_gn = np.asarray(cond.hess(w0, p, 1.0, lam))
+        H_ex = np.asarray(exact(w0, p, 1.0, lam))
+        np.testing.assert_allclose(H_gn, H_ex, atol=1e-8 * max(1.0, np.abs(H_ex).max()))
     for _ in range(10):
         w = w0 + 0.1 * rng.standard_normal(w0.size)
-        w[:2] = rng.uniform(0, 0.5, 2)
+        w[:points] = rng.uniform(0, 0.5, points)
         H = np.asarray(cond.hess(w, p, 1.0, np.abs(rng.standard_normal(ng))))
         assert np.allclose(H, H.T) and np.linalg.eigvalsh(H).min() >= -1e-9 * np.abs(H).max()
 

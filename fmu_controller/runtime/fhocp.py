@@ -156,7 +156,6 @@ class Fhocp:
         self.nlp = {"x": z, "p": p, "f": J, "g": g}
         self.g_function = ca.Function("fhocp_g", [z, p], [g], ["z", "p"], ["g"])
         self.cost_function = ca.Function("fhocp_J", [z, p], [J], ["z", "p"], ["J"])
-        self._check = Buffered(ca.Function("fhocp_check", [z, p], [g, J], ["z", "p"], ["g", "J"]))
         # rows and bounds
         rows, lo, hi, lo_t, hi_t = [], [], [], [], []
         vb = d.v_bar_nominal[self.loc_idx]
@@ -186,6 +185,12 @@ class Fhocp:
             lbx_t[s], ubx_t[s] = d.u_min_t, d.u_max_t
         self.lbx, self.ubx, self.lbx_true, self.ubx_true = lbx, ubx, lbx_t, ubx_t
         self._tube_inv = np.linalg.inv(d.P_c_scaled)   # M^-1 of the toward point, M = P_c/gamma_c
+        # the compiled check: g, J and the largest violation of the true bounds of g and z
+        # (infinite bounds give -inf terms; at most 0 means every row holds)
+        excess = ca.vertcat(g - ca.DM(self.ubg_true), ca.DM(self.lbg_true) - g,
+                            z - ca.DM(self.ubx_true), ca.DM(self.lbx_true) - z)
+        self._check = Buffered(ca.Function("fhocp_check", [z, p], [g, J, ca.mmax(excess)],
+                                           ["z", "p"], ["g", "J", "worst"]))
 
     def build_condensed(self, points: int = 2, free: bool = False, gauss_newton: bool = False) -> "Condensed":
         """A restriction of the problem for the per-step SQP, condensed (single shooting).
@@ -256,16 +261,26 @@ class Fhocp:
             # J_z' H_z J_z, H_z the Hessian in z of lam_f J + lam_g' g (the cost is a convex
             # quadratic, the out rows are linear, the terminal row is a norm whose multiplier is
             # >= 0), so it is positive semidefinite; the model's second derivatives are dropped
-            # (linear instead of quadratic convergence; every result is checked anyway)
+            # (linear instead of quadratic convergence; every result is checked anyway). Plus the
+            # exact curvature of the rows in w (the simplex row is linear; the whitened init row
+            # of the free variant is a convex norm of w, multiplier >= 0). J_z (sparse, 1.2k
+            # nonzeros), H_z (block diagonal) and the extra rows' Hessian are SX Functions; the
+            # products J_z' H_z J_z are sparse matrix products of an MX Function: as one SX
+            # expression the same products took 2.4 times as long (57k scalar instructions).
             zz = ca.SX.sym("zz", self.nz)
             lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", g.shape[0])
             pz = self._constraints(zz, p[:self.np_], lambda x, u: f(x, u, w0)[0], ca)
             gz = ca.vertcat(*[pz[i] for i in keep])
             Lz = lam_f * self._cost(zz, p[:self.np_], ca) + ca.dot(lam_g[:gz.shape[0]], gz)
-            Hz = ca.Function("hz", [zz, p, lam_f, lam_g], [ca.hessian(Lz, zz)[0]])
-            Jw = ca.jacobian(z, w)
-            H = ca.mtimes([Jw.T, Hz(z, p, lam_f, lam_g), Jw])
-            hess = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [ca.densify(0.5 * (H + H.T))],
+            jz = ca.Function("fhocp_jz", [w, p], [z, ca.jacobian(z, w)])
+            hz = ca.Function("fhocp_hz", [zz, p, lam_f, lam_g], [ca.hessian(Lz, zz)[0]])
+            hw = ca.Function("fhocp_hw", [w, p, lam_g],
+                             [ca.hessian(ca.dot(lam_g[gz.shape[0]:], ca.vertcat(*extra)), w)[0]])
+            W, P = ca.MX.sym("w", w.shape[0]), ca.MX.sym("p", p.shape[0])
+            LF, LG = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
+            Zm, Jm = jz(W, P)
+            H = ca.mtimes([Jm.T, hz(Zm, P, LF, LG), Jm]) + hw(W, P, LG)
+            hess = ca.Function("nlp_hess_l", [W, P, LF, LG], [ca.densify(0.5 * (H + H.T))],
                                ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
         return Condensed(nlp={"x": w, "p": p, "f": self._cost(z, p[:self.np_], ca), "g": g}, hess=hess,
                          lbx=np.concatenate([np.zeros(nh), -np.ones(nv), self.lbx[u_idx]]),
@@ -318,6 +333,8 @@ class Fhocp:
         elif evaluator == "casadi":
             out = self._check(z=z, p=p)
             g, J = out["g"], float(out["J"][0])
+            if out["worst"][0] <= 0.0 and math.isfinite(J) and np.isfinite(g).all():
+                return 0.0, "", J        # every row holds: no need to find the worst one
         else:
             raise ValueError(f"violation: evaluator must be 'numpy' or 'casadi', got {evaluator!r}")
         return self._worst(g, z) + (J,)
@@ -325,12 +342,14 @@ class Fhocp:
     def _worst(self, g: np.ndarray, z) -> tuple[float, str]:
         worst, where = 0.0, ""
         v = np.maximum(g - self.ubg_true, self.lbg_true - g)
+        v[np.isnan(v)] = np.inf                    # a NaN row is violated, not ignored
         if v.size:
             i = int(np.argmax(v))  # first row attaining the maximum, as a loop over rows would find
             if v[i] > 0.0:
                 worst, where = float(v[i]), self.rows[int(np.searchsorted(self._row_starts, i, "right")) - 1].name
         z = np.asarray(z, float)
         vx = np.maximum(z - self.ubx_true, self.lbx_true - z)
+        vx[np.isnan(vx)] = np.inf
         if float(vx.max()) > worst:
             worst, where = float(vx.max()), "input_bounds"
         return worst, where

@@ -45,15 +45,18 @@ of opt:NMPC for T. One step at x_hat(k):
    Solver: CasADi sqpmethod on the condensed restriction of :meth:`Fhocp.build_condensed`
    (inputs, and two weights that place x~0 in the triangle of x_hat, C's x~0 and the tube
    point furthest toward the target's state, so C itself is a feasible
-   point; the free-tube variant adds whitened tube coordinates), Hessian: Gauss-Newton for the
-   per-step solver (``hessian``; J_z' H_z J_z of :meth:`Fhocp.build_condensed`: 22 000 instead
-   of 48 000 SX nodes, about 10 % off the median step in the sweep, the same setpoints
-   reached), exact for the free-tube one, either convexified by eigenvalue clipping
+   point; the free-tube variant adds whitened tube coordinates), Hessian: Gauss-Newton
+   (J_z' H_z J_z of :meth:`Fhocp.build_condensed`) for the per-step solver (``hessian``: about
+   10 % off the median step in the sweep against the exact Hessian, the same setpoints reached)
+   and for the free-tube one (``governor_hessian``: its solves, the slowest steps of a sweep,
+   about 25 % shorter: sweep p99 7.1 -> 5.5 ms and max 11 -> 7 ms, the same setpoints reached
+   in the same numbers of samples for seeds 0-4), either convexified by eigenvalue clipping
    (``convexify``), QPs by the dense active-set solver DAQP (``qpsol``;
    about 15 us per QP here, against 0.1-0.7 ms for qrqp, and more solves certified: on 700
-   captured sweep problems 649 against 588), dual tolerance ``sqp_tol_du`` = 1e-4 (the cost
+   captured sweep problems 649 against 588), dual tolerance ``sqp_tol_du`` = 1e-3 (the cost
    gradients are O(10-100); with 1e-8 most steps needed a second iteration that changed
-   nothing measurable: the same setpoints reached in the same number of samples), primal
+   nothing measurable, and from 1e-4 to 1e-3 the sweep's median step fell from 0.87 to
+   0.71 ms with the same setpoints reached in the same numbers of samples, seeds 0-4), primal
    tolerance ``sqp_tol_pr`` = 1e-7 (below the backoff of 1e-6, so a converged point meets
    the true constraints that the check measures),
    warm-started from C and, for the dual variables, from the last accepted solve of the same
@@ -170,18 +173,20 @@ class NmpcSettings:
     governor_free_tube: bool = True   # a short ambitious step is solved with x~0 free in the tube ("sqp_free")
     governor_free_step: float = 0.1   # ... when the governor's step length is at most this (normalised output)
     governor_max_iter: int = 15       # SQP iterations of that solve
-    sqp_tol_du: float = 1e-4          # sqpmethod's dual tolerance (the cost gradients are O(10..100))
+    sqp_tol_du: float = 1e-3          # sqpmethod's dual tolerance (the cost gradients are O(10..100))
     sqp_tol_pr: float = 1e-7          # its primal tolerance (below the backoff 1e-6: a converged point passes the check)
     qpsol: str = "daqp"               # QP solver of sqpmethod (QP_OPTIONS)
     convexify: str = "eigen-clip"     # sqpmethod convexify_strategy ("" = the Hessian as it is)
     hessian: str = "gauss-newton"     # of the per-step solver: "gauss-newton" (Fhocp.build_condensed) or "exact"
+    governor_hessian: str = "gauss-newton"  # of the free-tube solver ("sqp_free"), likewise
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "solvers", tuple(self.solvers))
         if self.qpsol not in QP_OPTIONS:
             raise InputError(f"nmpc.qpsol: {self.qpsol!r}; known: {list(QP_OPTIONS)}")
-        if self.hessian not in ("gauss-newton", "exact"):
-            raise InputError(f"nmpc.hessian: 'gauss-newton' or 'exact', got {self.hessian!r}")
+        for name in ("hessian", "governor_hessian"):
+            if getattr(self, name) not in ("gauss-newton", "exact"):
+                raise InputError(f"nmpc.{name}: 'gauss-newton' or 'exact', got {getattr(self, name)!r}")
         if self.convexify not in CONVEXIFY:
             raise InputError(f"nmpc.convexify: {self.convexify!r}; known: {list(CONVEXIFY)}")
         if self.check_evaluator not in ("casadi", "numpy"):
@@ -289,7 +294,9 @@ class TubeNmpc:
                 if cond.hess is not None:
                     opts["hess_lag"] = cond.hess
             else:
-                cond = fh.build_condensed(1, True)
+                cond = fh.build_condensed(1, True, gauss_newton=s.governor_hessian == "gauss-newton")
+                if cond.hess is not None:
+                    opts["hess_lag"] = cond.hess
             self._condensed[name] = cond
             sol = Buffered(ca.nlpsol(f"fhocp_{name}", "sqpmethod", cond.nlp, opts))
             for k in ("lbx", "ubx", "lbg", "ubg"):
