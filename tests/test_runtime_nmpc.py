@@ -45,6 +45,32 @@ def test_fhocp_numpy_and_casadi_agree(data, resolver):
     assert sum(r.name.startswith("loc[") for r in fh.rows) == 6  # one finite locality row per stage
 
 
+def test_compiled_check_fast_path_and_nan(data, resolver):
+    """The compiled check's own largest violation (fast path) equals the numpy one; below
+    name_above no row is named, above it the same row as numpy; a NaN row is a violation."""
+    fh = Fhocp(data, 6)
+    rng = np.random.default_rng(2)
+    t = resolver.check([0.3]).target
+    tol = 1e-9  # NmpcSettings.check_tol: the acceptance threshold of the runtime
+    for _ in range(20):
+        z = rng.normal(scale=0.7, size=fh.nz)
+        p = fh.params(rng.normal(scale=0.5, size=3), t)
+        v_np, where_np, J_np = fh.evaluate(z, p, "numpy")
+        v_ca, where_ca, J_ca = fh.evaluate(z, p, "casadi", name_above=tol)
+        assert v_ca == pytest.approx(v_np, rel=1e-12, abs=1e-12) and J_ca == pytest.approx(J_np, rel=1e-12)
+        assert where_ca == (where_np if v_np > tol else "")
+    # a feasible plan: the equilibrium at its own target (dyn rows hold to rounding only)
+    xs, us = np.tile(t.x_bar, (7, 1)), np.tile(t.u_bar, (6, 1))
+    z, p = fh.pack(xs, us), fh.params(t.x_bar, t)
+    v, where, _ = fh.evaluate(z, p, "casadi", name_above=tol)
+    assert v <= tol and where == ""
+    z_nan = z.copy()
+    z_nan[fh.u_slice(2)] = np.nan
+    for ev in ("casadi", "numpy"):
+        v, where, _ = fh.evaluate(z_nan, p, ev, name_above=tol)
+        assert v == np.inf and where != "", ev
+
+
 def _closed_loop(data, nmpc, obs, x, steps, rng, setpoints, switch=15, scale=1.0):
     """RNN plant with w, eta uniform at the design bounds; yields per-step records."""
     mdl = data.model

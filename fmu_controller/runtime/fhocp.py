@@ -321,20 +321,23 @@ class Fhocp:
 
         ``evaluator="numpy"`` evaluates the constraints with the numpy twin; ``"casadi"`` with
         the compiled ``g_function`` of the same expressions (about 20 times faster; the two
-        agree to 1e-12, tests/test_runtime_fhocp.py). Either way the solver's own claims are
+        agree to 1e-12, tests/test_runtime_nmpc.py). Either way the solver's own claims are
         not used: the constraints are re-evaluated at the returned point against the true
         (un-backed-off) bounds."""
         return self.evaluate(z, p, evaluator)[:2]
 
-    def evaluate(self, z, p, evaluator: str = "numpy") -> tuple[float, str, float]:
-        """(violation, where, cost J) at z: :meth:`violation` and the cost from one evaluation."""
+    def evaluate(self, z, p, evaluator: str = "numpy", name_above: float = 0.0) -> tuple[float, str, float]:
+        """(violation, where, cost J) at z: :meth:`violation` and the cost from one evaluation.
+        With the compiled evaluator a violation of at most ``name_above`` is returned without
+        the name of its row (where = ""): finding the row costs more than the evaluation, and
+        the dynamics rows always hold only to rounding."""
         if evaluator == "numpy":
             g, J = self.g_numpy(z, p), self.cost_numpy(z, p)
         elif evaluator == "casadi":
             out = self._check(z=z, p=p)
-            g, J = out["g"], float(out["J"][0])
-            if out["worst"][0] <= 0.0 and math.isfinite(J) and np.isfinite(g).all():
-                return 0.0, "", J        # every row holds: no need to find the worst one
+            g, J, worst = out["g"], float(out["J"][0]), float(out["worst"][0])
+            if worst <= name_above and math.isfinite(J) and np.isfinite(g).all():
+                return max(worst, 0.0), "", J
         else:
             raise ValueError(f"violation: evaluator must be 'numpy' or 'casadi', got {evaluator!r}")
         return self._worst(g, z) + (J,)

@@ -386,7 +386,8 @@ class TubeNmpc:
     def _check(self, plan: Plan, x_hat: np.ndarray) -> tuple[float, str, float]:
         """(violation of opt:NMPC for plan.target at x_hat, row, cost J)."""
         fh = self.fhocp
-        return fh.evaluate(fh.pack(plan.xs, plan.us), fh.params(x_hat, plan.target), self.settings.check_evaluator)
+        return fh.evaluate(fh.pack(plan.xs, plan.us), fh.params(x_hat, plan.target), self.settings.check_evaluator,
+                           self.settings.check_tol)
 
     # governor -----------------------------------------------------------------------------------
     def _segment(self, frm: Target, to: Target) -> np.ndarray:
