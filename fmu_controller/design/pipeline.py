@@ -14,9 +14,14 @@ coordinated   (default, ours) the innovation tube, and the observer is CHOSEN FO
               is an optimised S-procedure multiplier (certificates.observer_supply), and the
               best certified observers of the gamma_o search (grid + refinement at the accepted
               H_o), with the optimised split and with the paper's 1/2, are each paired with their
-              tube design; the pair with the smallest tube objective
-              (output half-width of C(E_c + E_o) squared + input_weight x the input half-width
-              squared) is kept. Every candidate pair is a complete sequential-structure design
+              tube design; among the pairs whose tube has the least relaxed locality H_c (the
+              largest max_i h_i is the smallest; the order of the H search itself: a smaller H_c
+              gives a larger locality region, hence more admissible setpoints), the pair with the
+              smallest tube objective (output half-width of C(E_c + E_o) squared + input_weight x
+              the input half-width squared) is kept. (Measured on a model of the second plant
+              setting of docs/identification.md: the tube objective alone chose H_c = 1.5 I over
+              H_c = I for a 2 % smaller objective, output tube +-0.0075 instead of +-0.0076 pH,
+              and admissible setpoints pH 7.59-8.87 instead of 5.95-9.11.) Every candidate pair is a complete sequential-structure design
               (same LMIs, same runtime sets), so the certificates are the ordinary ones; the
               coupling only changes which certified pair is returned.
 
@@ -280,9 +285,11 @@ def design_pair(m, sets, cfg: DesignConfig, progress: Callable[[str], None] | No
             clog.append({"observer_gamma": oc.gamma, "tube": "infeasible"})
             continue
         sc = _tube_score(m, oc, t, tube_cfg.input_weight)
-        clog.append({"observer_gamma": oc.gamma, "observer_split": oc.split, "tube_gamma": t.gamma, "score": sc})
-        if best is None or sc < best[0]:
-            best = (sc, oc, t)
+        h_max = float(np.max(t.h))
+        clog.append({"observer_gamma": oc.gamma, "observer_split": oc.split, "tube_gamma": t.gamma,
+                     "tube_h_max": h_max, "score": sc})
+        if best is None or (h_max, sc) < best[0]:
+            best = ((h_max, sc), oc, t)
     if best is None:
         raise last_exc or DesignInfeasible("tube (Step 1f)", "tube.dissipation/locality", None, None, 0)
     return best[1], best[2], clog, {"observer": t_obs, "tube": time.perf_counter() - t0 - t_obs}
