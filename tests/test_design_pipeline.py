@@ -200,3 +200,40 @@ def test_no_admissible_setpoint_exit_1_nothing_written(tmp_path, capsys):
     cfg.write_text(FAST)
     assert main(["design", "--model", str(mp), "--out", str(out), "--config", str(cfg), "--quiet"]) == 0
     assert json.loads(out.read_text())["setpoints"]["physical"]["admissible"] is not None
+
+
+def test_coordinated_coupling_prefers_the_least_relaxed_tube_locality(monkeypatch):
+    """Of the certified observer/tube pairs, the one whose tube has the smallest max_i h_i wins,
+    and only then the smallest tube objective: a smaller H_c is a larger locality region (more
+    admissible setpoints), which a slightly smaller tube does not outweigh. Fakes stand in for
+    the SDP stages, so only the selection rule of design_pair is exercised."""
+    from dataclasses import dataclass
+    from types import SimpleNamespace
+    from fmu_controller.design import controller as ctl, observer as obs, pipeline as pl
+
+    @dataclass(frozen=True)
+    class FakeObserver:     # the fields design_pair copies when it re-certifies a candidate
+        gamma: float
+        split: float = 0.5
+        certificates: tuple = ()
+
+    o_main = FakeObserver(1.0)
+    pool = [FakeObserver(2.0), FakeObserver(3.0)]
+    tubes = {1.0: (1.5, 0.010), 2.0: (1.0, 0.012), 3.0: (1.0, 0.011)}   # gamma_o -> (h, score)
+
+    def fake_observer(m, sets, settings, candidates=None):
+        if candidates is not None:
+            candidates.extend(pool)
+        return o_main
+
+    monkeypatch.setattr(obs, "design_observer", fake_observer)
+    monkeypatch.setattr(ctl, "design_tube",
+                        lambda m, sets, oc, cfg: SimpleNamespace(h=np.full(2, tubes[oc.gamma][0]), gamma=oc.gamma))
+    monkeypatch.setattr(pl.cert, "certify_observer", lambda m, sets, oc: SimpleNamespace(passed=True, certificates=()))
+    monkeypatch.setattr(pl, "ObserverDesign", FakeObserver)
+    monkeypatch.setattr(pl, "_tube_score", lambda m, oc, t, w: tubes[oc.gamma][1])
+    cfg = DesignConfig.from_mapping({"coupling": {"mode": "coordinated", "max_candidates": 6},
+                                     "observer": {"supply_split": 0.5}})
+    o, t, log, _ = pl.design_pair(None, None, cfg)
+    assert o.gamma == 3.0 and float(np.max(t.h)) == 1.0          # H_c = I, the smaller score of the two
+    assert sorted(e["tube_h_max"] for e in log) == [1.0, 1.0, 1.5]
