@@ -48,15 +48,15 @@ import math
 import os
 import threading
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from typing import Callable
 
 import numpy as np
 
 from fmu_controller.errors import InputError
 from fmu_controller.runtime.data import ControllerData, in_ellipsoid
+from fmu_controller.workers import process_pool
 from fmu_controller.runtime.setpoint import SetpointResolver, Target
 
 log = logging.getLogger(__name__)
@@ -300,8 +300,7 @@ def _run_local(payload, chunks, workers, progress, total) -> list:
             done += len(ch)
             progress(done, total)
         return results
-    ctx = get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+    with process_pool(workers) as ex:   # workers end with this process
         futs = {ex.submit(evaluate_chunk, payload, ch): len(ch) for ch in chunks}
         for f in as_completed(futs):
             results.extend(f.result())

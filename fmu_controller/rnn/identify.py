@@ -34,9 +34,8 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import multiprocessing as mp
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -48,6 +47,7 @@ from fmu_controller.rnn.diagnostics import diagnose, static_map_report
 from fmu_controller.rnn.metrics import free_run
 from fmu_controller.rnn.model import RnnModel
 from fmu_controller.rnn.training import TrainResult, TrainSettings, train_single
+from fmu_controller.workers import process_pool
 
 log = logging.getLogger(__name__)
 SELECTIONS = ("certifiable_fit", "val_fit")
@@ -150,8 +150,7 @@ def _run_all(jobs: list[tuple], workers: int) -> list[_Candidate]:
             out.append(_run_start(*j))
             _log_start(out[-1])
         return out
-    ctx = mp.get_context("spawn")   # no inherited solver threads or CasADi state
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as ex:
+    with process_pool(min(workers, len(jobs))) as ex:   # workers end with this process
         futs = [ex.submit(_run_start, *j) for j in jobs]
         for f in as_completed(futs):
             _log_start(f.result())
