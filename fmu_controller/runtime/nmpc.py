@@ -8,7 +8,8 @@ of opt:NMPC for T. One step at x_hat(k):
    u~ = u_bar + K (x~N - x_bar) (eq:control_law_aux): the candidate of the recursive-
    feasibility proof (th:FHOCP_guarantees). It is re-checked against opt:NMPC for T at
    x_hat(k) by :meth:`Fhocp.violation` (true constraints, compiled or numpy evaluation).
-2. Governor, no solve. C satisfies every row of opt:NMPC except the terminal one for every
+2. Governor, no solve (:class:`fmu_controller.runtime.governor.TargetGovernor`). C satisfies
+   every row of opt:NMPC except the terminal one for every
    target (no other row depends on the target), so C is feasible for a target T' iff its
    terminal state lies in X_f(T'). Among the admissible equilibria of the table
    (fmu_controller.runtime.setpoint.EquilibriumTable) with output between T and R, and R
@@ -120,6 +121,7 @@ from fmu_controller.errors import InputError, RuntimeFailure, reject_unknown_key
 from fmu_controller.runtime.data import ControllerData, in_ellipsoid
 from fmu_controller.runtime.fastcall import Buffered
 from fmu_controller.runtime.fhocp import Fhocp
+from fmu_controller.runtime.governor import SALVAGE_REFINE_STEPS, TargetGovernor
 from fmu_controller.runtime.setpoint import SetpointCheck, SetpointResolver, Target
 from fmu_controller.runtime.static_law import tracking_law
 from fmu_controller.runtime.state import decode_array, decode_float, encode_array, encode_float, require
@@ -140,13 +142,6 @@ QP_OPTIONS = {
 #: sqpmethod's convexify_strategy values offered ("" = none)
 CONVEXIFY = ("", "eigen-clip", "eigen-reflect", "regularize")
 
-#: relative margin kept inside a terminal set when the governor certifies a target with C
-GOVERNOR_MARGIN = 1e-6
-#: bisection steps of the governor between the table's targets (each one equilibrium solve,
-#: about 0.25 ms; with 5 steps the pH sweep reached the same setpoints in the same samples)
-REFINE_STEPS = 2
-#: bisection steps when a rejected solve's iterate is governed (each one equilibrium solve)
-SALVAGE_REFINE_STEPS = 2
 #: table targets tried for a first plan when the request's auxiliary-law plan fails its check
 COLD_TRIES = 3
 
@@ -265,7 +260,7 @@ class TubeNmpc:
             self._solvers["sqp_free"] = self._build("sqp_free", s.governor_max_iter)
         # IPOPT with cold_max_iter (cold starts, the fallback of step 4): built here, never in a step
         self._cold = self._build("ipopt", s.cold_max_iter) if "ipopt" in s.solvers else None
-        self._table_arrays()
+        self.governor = TargetGovernor(data, self.resolver)
         self.build_seconds = time.perf_counter() - t0
         self._closed = False
         self.target: Target | None = None       # the request R (last admissible one)
@@ -308,14 +303,6 @@ class TubeNmpc:
         for k, v in (("lbx", fh.lbx), ("ubx", fh.ubx), ("lbg", fh.lbg), ("ubg", fh.ubg)):
             sol.inputs[k][...] = v
         return sol
-
-    def _table_arrays(self) -> None:
-        tb = self.resolver.table
-        ok = tb.admissible
-        self._tab_idx = np.flatnonzero(ok)
-        self._tab_x = tb.x[ok]
-        self._tab_y = tb.y[ok]
-        self._tab_gf = tb.gamma_f[ok]
 
     # setpoints ------------------------------------------------------------------------------
     def set_setpoint(self, y_bar) -> SetpointCheck:
@@ -370,8 +357,8 @@ class TubeNmpc:
         if self._check(first, x_hat)[0] <= self.settings.check_tol or not self.settings.governor:
             return first
         y = float((self.data.model.C @ x_hat)[0])
-        for i in np.argsort(np.abs(self._tab_y - y), kind="stable")[:COLD_TRIES]:
-            plan = self.cold_plan(x_hat, self.resolver.table.target(int(self._tab_idx[i])))
+        for t in self.governor.nearest(y, COLD_TRIES):
+            plan = self.cold_plan(x_hat, t)
             if self._check(plan, x_hat)[0] <= self.settings.check_tol:
                 return plan
         return first
@@ -388,71 +375,6 @@ class TubeNmpc:
         fh = self.fhocp
         return fh.evaluate(fh.pack(plan.xs, plan.us), fh.params(x_hat, plan.target), self.settings.check_evaluator,
                            self.settings.check_tol)
-
-    # governor -----------------------------------------------------------------------------------
-    def _segment(self, frm: Target, to: Target) -> np.ndarray:
-        """Table rows (indices into the admissible arrays) strictly between frm and to, or at to."""
-        y0, y1 = float(frm.y_bar[0]), float(to.y_bar[0])
-        y = self._tab_y
-        return np.flatnonzero((y - y0) * (y1 - y0) > 0) if y0 != y1 else np.zeros(0, int)
-
-    def _govern(self, cand: Plan, request: Target, refine_steps: int = REFINE_STEPS) -> Target:
-        """Step 2 of the module docstring: the admissible target closest to the request whose
-        terminal set holds the candidate's terminal state (the candidate's own target if none)."""
-        t, d = cand.target, self.data
-        if t is request:
-            return t
-        xN = cand.xs[-1]
-        e = xN - request.x_bar
-        if float(e @ d.P_f @ e) <= request.gamma_f * (1.0 - GOVERNOR_MARGIN):
-            return request
-        idx = self._segment(t, request)
-        if idx.size:
-            D = self._tab_x[idx] - xN
-            q = np.einsum("ij,jk,ik->i", D, d.P_f, D)
-            ok = idx[q <= self._tab_gf[idx] * (1.0 - GOVERNOR_MARGIN)]
-            if ok.size:
-                y1 = float(request.y_bar[0])
-                best = ok[int(np.argmin(np.abs(self._tab_y[ok] - y1)))]
-                return self.resolver.table.target(int(self._tab_idx[best]))
-        return self._refine(xN, t, request, idx, refine_steps)
-
-    def _refine(self, xN: np.ndarray, t: Target, request: Target, idx: np.ndarray, steps: int) -> Target:
-        """No table target beyond t holds x~N (near the ends of the admissible interval the
-        terminal sets are smaller than the table's spacing): bisect on the output between t
-        and the next table target (or the request) with exact equilibria of the resolver."""
-        d = self.data
-        y0 = float(t.y_bar[0])
-        y1 = float(request.y_bar[0])
-        if idx.size:
-            y1 = float(self._tab_y[idx[int(np.argmin(np.abs(self._tab_y[idx] - y0)))]])
-        best, lo, hi = t, 0.0, 1.0
-        for _ in range(steps):
-            a = 0.5 * (lo + hi)
-            chk = self.resolver.check([y0 + a * (y1 - y0)])
-            tt = chk.target
-            ok = chk.admissible
-            if ok:
-                e = xN - tt.x_bar
-                ok = float(e @ d.P_f @ e) <= tt.gamma_f * (1.0 - GOVERNOR_MARGIN)
-            if ok:
-                best, lo = tt, a
-            else:
-                hi = a
-        return best
-
-    def _ambitious(self, frm: Target, request: Target) -> Target:
-        """The target of the governor's solve: the request, or the table target at the current
-        step length from frm toward it."""
-        y0, y1 = float(frm.y_bar[0]), float(request.y_bar[0])
-        if abs(y1 - y0) <= self._step_len:
-            return request
-        idx = self._segment(frm, request)
-        if idx.size == 0:
-            return request
-        goal = y0 + math.copysign(self._step_len, y1 - y0)
-        best = idx[int(np.argmin(np.abs(self._tab_y[idx] - goal)))]
-        return self.resolver.table.target(int(self._tab_idx[best]))
 
     # solving ----------------------------------------------------------------------------------
     def _solver(self, name: str, cold: bool):
@@ -532,7 +454,7 @@ class TubeNmpc:
         check of opt:NMPC for it. Returns (plan, cost, dual warm start) or None."""
         if r.trial is None:
             return None
-        t_s = self._govern(Plan(r.trial.xs, r.trial.us, t_c), request, SALVAGE_REFINE_STEPS)
+        t_s = self.governor.govern(r.trial.xs[-1], t_c, request, SALVAGE_REFINE_STEPS)
         if t_s is t_c:
             return None
         plan = Plan(r.trial.xs, r.trial.us, t_s)
@@ -558,14 +480,14 @@ class TubeNmpc:
         c_viol, c_where, c_cost = self._check(cand, x_hat)
         certified = c_viol <= s.check_tol
         if certified:
-            t_c = self._govern(cand, request) if s.governor else cand.target
+            t_c = self.governor.govern(cand.xs[-1], cand.target, request) if s.governor else cand.target
             if t_c is not cand.target:   # the cost is centred at the target: evaluate it for t_c
                 cand = Plan(cand.xs, cand.us, t_c)
                 c_cost = self._check(cand, x_hat)[2]
             main = s.solvers[0]
             governed = s.governor and t_c is not request
             if governed:
-                t_a = self._ambitious(t_c, request)
+                t_a = self.governor.ambitious(t_c, request, self._step_len)
                 gname = "sqp_free" if ("sqp_free" in self._solvers and self._step_len <= s.governor_free_step) \
                     else main
                 r = self._solve(gname, x_hat, Plan(cand.xs, cand.us, t_a))
