@@ -21,9 +21,10 @@ coordinated   (default, ours) the innovation tube, and the observer is CHOSEN FO
               the input half-width squared) is kept. (Measured on a model of the second plant
               setting of docs/identification.md: the tube objective alone chose H_c = 1.5 I over
               H_c = I for a 2 % smaller objective, output tube +-0.0075 instead of +-0.0076 pH,
-              and admissible setpoints pH 7.59-8.87 instead of 5.95-9.11.) Every candidate pair is a complete sequential-structure design
-              (same LMIs, same runtime sets), so the certificates are the ordinary ones; the
-              coupling only changes which certified pair is returned.
+              and admissible setpoints pH 7.59-8.87 instead of 5.95-9.11.) Every candidate pair
+              is a complete sequential-structure design (same LMIs, same runtime sets), so the
+              certificates are the ordinary ones; the coupling only changes which certified pair
+              is returned.
 
 Constraints U, Y are boxes in physical units, converted with the model's normalisation.
 Timing of every stage is recorded. Raises the design's typed errors (exceptions.py).

@@ -274,12 +274,14 @@ class Fhocp:
             Lz = lam_f * self._cost(zz, p[:self.np_], ca) + ca.dot(lam_g[:gz.shape[0]], gz)
             jz = ca.Function("fhocp_jz", [w, p], [z, ca.jacobian(z, w)])
             hz = ca.Function("fhocp_hz", [zz, p, lam_f, lam_g], [ca.hessian(Lz, zz)[0]])
-            hw = ca.Function("fhocp_hw", [w, p, lam_g],
-                             [ca.hessian(ca.dot(lam_g[gz.shape[0]:], ca.vertcat(*extra)), w)[0]])
             W, P = ca.MX.sym("w", w.shape[0]), ca.MX.sym("p", p.shape[0])
             LF, LG = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.shape[0])
             Zm, Jm = jz(W, P)
-            H = ca.mtimes([Jm.T, hz(Zm, P, LF, LG), Jm]) + hw(W, P, LG)
+            H = ca.mtimes([Jm.T, hz(Zm, P, LF, LG), Jm])
+            if nv:   # the whitened init row (the simplex row is linear: no curvature to add)
+                hw = ca.Function("fhocp_hw", [w, p, lam_g],
+                                 [ca.hessian(ca.dot(lam_g[gz.shape[0]:], ca.vertcat(*extra)), w)[0]])
+                H = H + hw(W, P, LG)
             hess = ca.Function("nlp_hess_l", [W, P, LF, LG], [ca.densify(0.5 * (H + H.T))],
                                ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
         return Condensed(nlp={"x": w, "p": p, "f": self._cost(z, p[:self.np_], ca), "g": g}, hess=hess,
