@@ -18,9 +18,9 @@ then one certifiability round from where it stopped): about 10-15 s of CPU. Meas
 reaches a validation fit of 65.14 % and fails the screen (tube margin ~ -3e-15, slow mode
 1.00011, input reach 0.0003), the certifiability round 39.84 % and fails too (1.00105, reach
 0.0004). A model may also let the input drive the drift mode weakly, so that a large gain
-contracts it: with 4 starts (tests/benchmarks/bench_not_certifiable.py) the certifiability
-round of seed 2 (58.58 %, drift mode 1.0008 with input reach 0.0035) passes the LMIs, and its
-tubes (+-106 pH, +-148 ml/s) leave no admissible setpoint, which the screen's tier 2 refuses.
+contracts it: such a model (drift mode 1.0008, input reach 0.0035, found by an earlier training
+code) passed the LMIs with tubes of +-104 pH and +-144 ml/s, which leave no admissible setpoint;
+the screen's tier 2 refuses that (the last test below).
 """
 import contextlib
 import io

@@ -9,7 +9,9 @@ units, is averaged over samples k >= ``washout`` (the first samples only settle 
     J(theta, x0) = mean_{j, k >= washout} (y~_jk - C x_jk - c_y)^2 + weight_decay ||W||^2.
 
 Gradients come from CasADi (the step of :func:`fmu_controller.rnn.model.step_expr` in SX,
-rolled out by ``mapaccum``, mapped over subsequences, reverse mode); the optimiser is
+rolled out by ``mapaccum`` and expanded into one SX function of a subsequence, mapped over
+subsequences, reverse mode; on the default data, 8 states, 49 subsequences of 200 samples,
+one loss + gradient takes about 22 ms, 64 ms without the expansion); the optimiser is
 scipy L-BFGS-B. Every ``val_every`` iterations the candidate is scored on the validation
 split in free run (:mod:`.metrics`); the best-validation snapshot is kept and training
 stops after ``patience`` checks without improvement (early stopping). Seeded.
