@@ -56,8 +56,8 @@ import numpy as np
 
 from fmu_controller.errors import InputError
 from fmu_controller.runtime.data import ControllerData, in_ellipsoid
-from fmu_controller.workers import process_pool
 from fmu_controller.runtime.setpoint import SetpointResolver, Target
+from fmu_controller.workers import process_pool
 
 log = logging.getLogger(__name__)
 
